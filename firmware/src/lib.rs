@@ -1,0 +1,32 @@
+//! The robot-side brain for Pioneer 3-DX / 3-AT robots.
+//!
+//! `no_std`, heap-free, `unsafe`-free and sans-IO: bytes and time go in, bytes come out.
+//! Board binaries own the UARTs and the clock; host-sim feeds the same functions from a
+//! simulated Pioneer.
+//!
+//! Layers, bottom up:
+//!
+//! * [`wire`]: ARIA packets exactly as ARIA and ARCOS put them on the serial line:
+//!   framing and checksum, typed client commands, SYNC replies, SIPs and CONFIG packets,
+//!   and a stream [`wire::Receiver`] that resynchronises after garbage.
+//! * [`model`]: the P3-DX and P3-AT parameters (geometry, sonar table, limits,
+//!   conversion factors), keyed by the subtype the robot announces.
+//! * [`odometry`]: ARIA's pose integration from the SIP's 15-bit wrapping counters.
+//! * [`link`]: the client connection state machine (SYNC handshake, OPEN, CONFIG,
+//!   ENABLE, SONAR, keep-alive, lost-server detection and reconnection) and the latest
+//!   robot state it exposes.
+//! * [`time`]: `Instant` and `Duration` values; the firmware never reads a clock.
+//!
+//! Nothing here panics on any input: every decoder returns a typed error.
+#![cfg_attr(not(test), no_std)]
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+#[macro_use]
+mod fmt;
+
+pub mod link;
+pub mod model;
+pub mod odometry;
+pub mod time;
+pub mod wire;

@@ -1,0 +1,1383 @@
+//! The client side of an ARCOS connection, sans-IO (spec §4.3, §6.2, §10.1).
+//!
+//! [`Link`] is fed received bytes with [`Link::receive`] and asked for bytes to send with
+//! [`Link::poll_transmit`]; both take the current time, and [`Link::poll_at`] says when to
+//! call again. It never blocks, never reads a clock and never allocates.
+//!
+//! The connection follows ARIA's `asyncConnectHandler`:
+//!
+//! 1. **Flush** input for two cycles (200 ms).
+//! 2. **SYNC0 → SYNC1 → SYNC2**, each waiting up to 1 s for any packet. A reply with the
+//!    expected id advances; another id restarts at SYNC0; a SIP (the server is already
+//!    open) gets a CLOSE, two cycles of draining and a restart; no reply counts a timeout,
+//!    and from the 4th timeout on an OPEN goes out "to dislodge". More than 5 timeouts,
+//!    10 restarts or 50 SYNCs give up.
+//! 3. The SYNC2 reply's subtype selects the [`RobotModel`]; one cycle later **OPEN (int 1)**.
+//! 4. **CONFIG 1**, repeated every 200 ms until a CONFIG packet arrives or 1 s has passed.
+//!    Its limits replace the model's defaults (zero "Top" values, which would make ARIA
+//!    refuse to move, are ignored).
+//! 5. **Ready**: ENABLE 1, SONAR 1 (each optional), then SETV/SETA/SETRV/SETRA with the
+//!    working limits.
+//!
+//! While ready, VEL and RVEL go out when the application's setpoint changes and are
+//! refreshed every 500 ms; if nothing else was sent for 500 ms a PULSE goes out, so the
+//! robot's 2 s watchdog never fires. A setpoint the application has not renewed within
+//! the command timeout is stale and becomes a stop: the link never keeps a robot driving
+//! on its own (spec §9.1). No SIP for the SIP timeout means the server is lost: the link
+//! reconnects from step 1, and after giving up it retries after the reconnect delay.
+
+use heapless::{Deque, String};
+
+use crate::model::{Limits, P3DX_SH, RobotModel};
+use crate::odometry::{Odometry, Pose};
+use crate::time::{Duration, Instant};
+use crate::wire::{
+    Command, Config, Error, Flags, Receiver, ReceiverStats, ServerPacket, Sip, StallBumpers,
+    packet_id,
+};
+
+/// Timing and behaviour of the link. The defaults are ARIA's where ARIA has one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinkConfig {
+    /// ARIA's cycle time: the flush and drain periods are two cycles, OPEN goes out one
+    /// cycle after the SYNC2 reply. 100 ms.
+    pub cycle: Duration,
+    /// How long to wait for the answer to each SYNC. 1000 ms.
+    pub sync_timeout: Duration,
+    /// Give up after more than this many SYNC timeouts. 5.
+    pub max_sync_timeouts: u8,
+    /// Give up after more than this many restarts at SYNC0. 10.
+    pub max_sync_restarts: u8,
+    /// Give up after more than this many SYNC packets. 50.
+    pub max_sync_attempts: u8,
+    /// Repeat CONFIG this often while waiting for the CONFIG packet. 200 ms.
+    pub config_retry: Duration,
+    /// Stop waiting for the CONFIG packet this long after OPEN. 1000 ms.
+    pub config_wait: Duration,
+    /// Re-send the motion setpoints, or a PULSE if nothing else went out, this often.
+    /// 500 ms (ARIA's state reflection refresh), well inside the 2 s watchdog.
+    pub keepalive: Duration,
+    /// Declare the server lost after this long without a SIP. 1000 ms (ARIA uses 8 s;
+    /// spec §10.1 calls 1–2 s saner).
+    pub sip_timeout: Duration,
+    /// A motion setpoint not renewed for this long is stale and becomes a stop. 600 ms.
+    pub command_timeout: Duration,
+    /// After giving up, try again this much later; `None` stays failed. 1000 ms.
+    pub reconnect_delay: Option<Duration>,
+    /// Send ENABLE 1 when ready.
+    pub enable_motors: bool,
+    /// Send SONAR 1 when ready.
+    pub enable_sonar: bool,
+    /// The model assumed when the SYNC2 subtype is unknown.
+    pub fallback_model: &'static RobotModel,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        LinkConfig {
+            cycle: Duration::from_millis(100),
+            sync_timeout: Duration::from_millis(1000),
+            max_sync_timeouts: 5,
+            max_sync_restarts: 10,
+            max_sync_attempts: 50,
+            config_retry: Duration::from_millis(200),
+            config_wait: Duration::from_millis(1000),
+            keepalive: Duration::from_millis(500),
+            sip_timeout: Duration::from_millis(1000),
+            command_timeout: Duration::from_millis(600),
+            reconnect_delay: Some(Duration::from_millis(1000)),
+            enable_motors: true,
+            enable_sonar: true,
+            fallback_model: &P3DX_SH,
+        }
+    }
+}
+
+/// The connection state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum State {
+    /// Not connected and not trying.
+    Idle,
+    /// Discarding input before the handshake, until the deadline.
+    Flushing {
+        /// End of the flush.
+        until: Instant,
+    },
+    /// SYNC `step` (0, 1 or 2) was sent at `sent_at`; waiting for the reply.
+    Syncing {
+        /// Which SYNC is outstanding.
+        step: u8,
+        /// When it was sent.
+        sent_at: Instant,
+    },
+    /// The server was already open: CLOSE was sent; discarding input until the deadline.
+    Draining {
+        /// End of the drain.
+        until: Instant,
+    },
+    /// SYNC2 answered; OPEN goes out at `at`.
+    Opening {
+        /// When to send OPEN.
+        at: Instant,
+    },
+    /// OPEN sent at `since`; CONFIG last requested at `requested`.
+    Configuring {
+        /// When OPEN was sent.
+        since: Instant,
+        /// When CONFIG was last sent.
+        requested: Instant,
+    },
+    /// Connected: SIPs flow and motion commands go out.
+    Ready {
+        /// When the link became ready.
+        since: Instant,
+    },
+    /// Disconnecting: motors disabled, CLOSE goes out at `at`.
+    Closing {
+        /// When to send CLOSE.
+        at: Instant,
+    },
+    /// The handshake gave up; a new attempt starts at `retry_at`, if any.
+    Failed {
+        /// When to try again.
+        retry_at: Option<Instant>,
+    },
+}
+
+impl core::fmt::Display for State {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            State::Idle => f.write_str("idle"),
+            State::Flushing { .. } => f.write_str("flushing"),
+            State::Syncing { step, .. } => write!(f, "syncing {step}"),
+            State::Draining { .. } => f.write_str("draining"),
+            State::Opening { .. } => f.write_str("opening"),
+            State::Configuring { .. } => f.write_str("configuring"),
+            State::Ready { .. } => f.write_str("ready"),
+            State::Closing { .. } => f.write_str("closing"),
+            State::Failed { .. } => f.write_str("failed"),
+        }
+    }
+}
+
+/// Something the application may want to react to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Event {
+    /// The handshake completed and the link is ready.
+    Connected,
+    /// No SIP for the SIP timeout: reconnecting.
+    Lost,
+    /// The handshake gave up.
+    GaveUp,
+    /// The link closed on request.
+    Closed,
+}
+
+/// What the application wants the robot to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Motion {
+    /// Translational velocity, mm/s, + forward.
+    pub vel_mm_s: i16,
+    /// Rotational velocity, °/s, + counter-clockwise.
+    pub rot_vel_deg_s: i16,
+}
+
+impl Motion {
+    /// Standing still.
+    pub const STOP: Motion = Motion {
+        vel_mm_s: 0,
+        rot_vel_deg_s: 0,
+    };
+}
+
+/// The latest reading of one sonar disc.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct SonarSlot {
+    /// Range from the transducer face, mm (5000 and above means no echo).
+    pub range_mm: u16,
+    /// When the reading arrived; `None` if this disc never reported.
+    pub at: Option<Instant>,
+}
+
+impl SonarSlot {
+    /// Return the reading's age, if there is a reading.
+    pub fn age(&self, now: Instant) -> Option<Duration> {
+        self.at.map(|t| now.saturating_since(t))
+    }
+
+    /// Return the range if the reading is at most `max_age` old.
+    pub fn fresh(&self, now: Instant, max_age: Duration) -> Option<u16> {
+        match self.age(now) {
+            Some(age) if age <= max_age => Some(self.range_mm),
+            _ => None,
+        }
+    }
+}
+
+/// Everything the link knows about the robot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotState {
+    /// The model selected by the SYNC2 subtype.
+    pub model: &'static RobotModel,
+    /// The robot's name from the SYNC2 reply (truncated to 32 bytes).
+    pub name: String<32>,
+    /// Limits from the CONFIG packet, or the model's defaults.
+    pub limits: Limits,
+    /// True once a CONFIG packet has arrived on this connection.
+    pub have_config: bool,
+    /// The front sonar array is fitted (CONFIG FrontSonar; assumed without CONFIG).
+    pub front_sonar: bool,
+    /// The rear sonar array is fitted (CONFIG RearSonar; assumed without CONFIG).
+    pub rear_sonar: bool,
+    /// When the latest SIP arrived.
+    pub last_sip: Option<Instant>,
+    /// Pose in the odometry frame (starts at (0, 0, 0) on each connection, as in ARIA).
+    pub pose: Pose,
+    /// Translational velocity, mm/s: (left + right) / 2.
+    pub vel_mm_s: i16,
+    /// Rotational velocity, 0.1 °/s: ROTVEL when the SIP has it, else from the wheels.
+    pub rot_vel_ddeg_s: i32,
+    /// Left wheel velocity, mm/s.
+    pub left_vel_mm_s: i16,
+    /// Right wheel velocity, mm/s.
+    pub right_vel_mm_s: i16,
+    /// Battery voltage, 0.1 V (BATTERYX10 when present).
+    pub battery_dv: u16,
+    /// Stall and bumper bits.
+    pub stall_bumpers: StallBumpers,
+    /// FLAGS.
+    pub flags: Flags,
+    /// Id 0x33: the controller says the robot is moving.
+    pub moving: bool,
+    /// The 16 sonar discs.
+    pub sonar: [SonarSlot; 16],
+}
+
+impl RobotState {
+    fn new(model: &'static RobotModel) -> Self {
+        RobotState {
+            model,
+            name: String::new(),
+            limits: model.limits,
+            have_config: false,
+            front_sonar: true,
+            rear_sonar: true,
+            last_sip: None,
+            pose: Pose::default(),
+            vel_mm_s: 0,
+            rot_vel_ddeg_s: 0,
+            left_vel_mm_s: 0,
+            right_vel_mm_s: 0,
+            battery_dv: 0,
+            stall_bumpers: StallBumpers(0),
+            flags: Flags(0),
+            moving: false,
+            sonar: [SonarSlot::default(); 16],
+        }
+    }
+
+    /// Return the age of the latest SIP.
+    pub fn sip_age(&self, now: Instant) -> Option<Duration> {
+        self.last_sip.map(|t| now.saturating_since(t))
+    }
+}
+
+/// Counters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct LinkStats {
+    /// The stream receiver's counters.
+    pub rx: ReceiverStats,
+    /// SIPs decoded.
+    pub sips: u32,
+    /// Packets with a valid checksum whose data did not parse.
+    pub malformed: u32,
+    /// Sonar readings for disc numbers the model does not have.
+    pub bad_sonar_numbers: u32,
+    /// Completed handshakes.
+    pub connects: u32,
+    /// Servers lost while ready.
+    pub losses: u32,
+    /// Handshakes given up.
+    pub give_ups: u32,
+    /// SYNC timeouts, all attempts together.
+    pub sync_timeouts: u32,
+    /// Commands dropped because the transmit queue was full.
+    pub tx_overflows: u32,
+}
+
+/// How many commands can wait to be sent.
+pub const TX_QUEUE_LEN: usize = 16;
+
+/// The client connection. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Link {
+    cfg: LinkConfig,
+    state: State,
+    rx: Receiver,
+    tx: Deque<Command<'static>, TX_QUEUE_LEN>,
+    events: Deque<Event, 4>,
+    odometry: Odometry,
+    robot: RobotState,
+    stats: LinkStats,
+    // Handshake counters of the current attempt.
+    sync_timeouts: u8,
+    sync_restarts: u8,
+    sync_attempts: u8,
+    // Motion.
+    setpoint: Option<(Motion, Instant)>,
+    sent_vel: Option<(i16, Instant)>,
+    sent_rot_vel: Option<(i16, Instant)>,
+    last_tx: Option<Instant>,
+}
+
+impl Link {
+    /// Make an idle link.
+    pub fn new(cfg: LinkConfig) -> Self {
+        Link {
+            cfg,
+            state: State::Idle,
+            rx: Receiver::new(),
+            tx: Deque::new(),
+            events: Deque::new(),
+            odometry: Odometry::new(),
+            robot: RobotState::new(cfg.fallback_model),
+            stats: LinkStats::default(),
+            sync_timeouts: 0,
+            sync_restarts: 0,
+            sync_attempts: 0,
+            setpoint: None,
+            sent_vel: None,
+            sent_rot_vel: None,
+            last_tx: None,
+        }
+    }
+
+    /// Return the configuration.
+    pub const fn config(&self) -> &LinkConfig {
+        &self.cfg
+    }
+
+    /// Return the state.
+    pub const fn state(&self) -> State {
+        self.state
+    }
+
+    /// Return true when connected and ready for motion commands.
+    pub const fn is_ready(&self) -> bool {
+        matches!(self.state, State::Ready { .. })
+    }
+
+    /// Return what the link knows about the robot.
+    pub const fn robot(&self) -> &RobotState {
+        &self.robot
+    }
+
+    /// Return the counters.
+    pub fn stats(&self) -> LinkStats {
+        LinkStats {
+            rx: self.rx.stats(),
+            ..self.stats
+        }
+    }
+
+    /// Return the next event, if any.
+    pub fn take_event(&mut self) -> Option<Event> {
+        self.events.pop_front()
+    }
+
+    /// Start connecting (from any state; an open connection starts over).
+    pub fn connect(&mut self, now: Instant) {
+        self.sync_timeouts = 0;
+        self.sync_restarts = 0;
+        self.sync_attempts = 0;
+        self.start_flush(now);
+    }
+
+    /// Disconnect as ARIA does: VEL 0, RVEL 0, ENABLE 0, then CLOSE 100 ms later.
+    pub fn disconnect(&mut self, now: Instant) {
+        match self.state {
+            State::Ready { .. } | State::Configuring { .. } | State::Opening { .. } => {
+                self.tx.clear();
+                self.queue(Command::Vel { vel_mm_s: 0 });
+                self.queue(Command::RotVel { rot_vel_deg_s: 0 });
+                self.queue(Command::Enable(false));
+                self.set_state(State::Closing {
+                    at: now + Duration::from_millis(100),
+                });
+            }
+            State::Closing { .. } => {}
+            _ => {
+                self.tx.clear();
+                self.set_state(State::Idle);
+            }
+        }
+        self.setpoint = None;
+    }
+
+    /// Set the motion the robot should follow. Renew it more often than the command
+    /// timeout, or the link commands a stop.
+    pub fn set_motion(&mut self, now: Instant, motion: Motion) {
+        self.setpoint = Some((motion, now));
+    }
+
+    /// Stop as fast as possible: E_STOP now, and the setpoint becomes a stop.
+    pub fn emergency_stop(&mut self, now: Instant) {
+        self.setpoint = Some((Motion::STOP, now));
+        if self.is_ready() {
+            self.queue_front(Command::EStop);
+        }
+    }
+
+    /// Queue any other command (SAY, HEAD, MOVE, ...) for the next transmission. Returns
+    /// the command back if the queue is full or the link is not ready.
+    pub fn send(&mut self, cmd: Command<'static>) -> Result<(), Command<'static>> {
+        if !self.is_ready() {
+            return Err(cmd);
+        }
+        self.tx.push_back(cmd)
+    }
+
+    /// Feed received bytes (any chunking) at time `now`.
+    pub fn receive(&mut self, now: Instant, mut bytes: &[u8]) {
+        while !bytes.is_empty() {
+            let n = self.rx.feed(bytes);
+            bytes = &bytes[n..];
+            while let Some(frame) = self.rx.poll() {
+                // The frame borrows the receiver; copy what is needed out of it first.
+                let mut copy = [0u8; crate::wire::MAX_PACKET_LEN];
+                let len = frame.as_bytes().len();
+                copy[..len].copy_from_slice(frame.as_bytes());
+                let id = copy[3];
+                let data = &copy[4..len - 2];
+                match ServerPacket::parse_parts(id, data) {
+                    Ok(packet) => self.on_packet(now, packet),
+                    Err(_) => {
+                        self.stats.malformed = self.stats.malformed.wrapping_add(1);
+                        // A SIP-like packet we could not decode still tells the handshake
+                        // that the server is open.
+                        if packet_id::is_sip_like(id) {
+                            self.on_packet(now, ServerPacket::Raw { id, data: &[] });
+                        }
+                    }
+                }
+            }
+        }
+        self.advance(now);
+    }
+
+    /// Write the bytes to send now into `out`; return how many. Call it at least at
+    /// [`Self::poll_at`]. Commands that do not fit wait for the next call.
+    pub fn poll_transmit(&mut self, now: Instant, out: &mut [u8]) -> usize {
+        self.advance(now);
+        let mut len = 0;
+        while let Some(cmd) = self.tx.front() {
+            match cmd.emit(&mut out[len..]) {
+                Ok(n) => {
+                    len += n;
+                    self.tx.pop_front();
+                }
+                Err(Error::Exhausted) => break,
+                Err(_) => {
+                    // Cannot be sent at all (an oversized string): drop it.
+                    self.tx.pop_front();
+                    self.stats.tx_overflows = self.stats.tx_overflows.wrapping_add(1);
+                }
+            }
+        }
+        if len > 0 {
+            self.last_tx = Some(now);
+        }
+        len
+    }
+
+    /// Return when the link next needs [`Self::poll_transmit`], if it waits for a time.
+    pub fn poll_at(&self) -> Option<Instant> {
+        if !self.tx.is_empty() {
+            return Some(Instant::ZERO);
+        }
+        match self.state {
+            State::Idle | State::Failed { retry_at: None } => None,
+            State::Failed { retry_at: Some(t) } => Some(t),
+            State::Flushing { until } | State::Draining { until } => Some(until),
+            State::Syncing { sent_at, .. } => Some(sent_at + self.cfg.sync_timeout),
+            State::Opening { at } | State::Closing { at } => Some(at),
+            State::Configuring { since, requested } => {
+                Some((requested + self.cfg.config_retry).min(since + self.cfg.config_wait))
+            }
+            State::Ready { since } => {
+                let last_sip = self.robot.last_sip.unwrap_or(since).max(since);
+                let mut t = last_sip + self.cfg.sip_timeout;
+                let last_tx = self.last_tx.unwrap_or(since);
+                t = t.min(last_tx + self.cfg.keepalive);
+                for sent in [self.sent_vel, self.sent_rot_vel].into_iter().flatten() {
+                    t = t.min(sent.1 + self.cfg.keepalive);
+                }
+                if let Some((_, at)) = self.setpoint {
+                    t = t.min(at + self.cfg.command_timeout + Duration::from_millis(1));
+                }
+                Some(t)
+            }
+        }
+    }
+
+    // ----- internals -----
+
+    fn set_state(&mut self, state: State) {
+        if core::mem::discriminant(&state) != core::mem::discriminant(&self.state) {
+            debug!("link: {} -> {}", self.state, state);
+        }
+        self.state = state;
+    }
+
+    fn event(&mut self, e: Event) {
+        if self.events.is_full() {
+            self.events.pop_front();
+        }
+        let _ = self.events.push_back(e);
+    }
+
+    fn queue(&mut self, cmd: Command<'static>) {
+        if self.tx.push_back(cmd).is_err() {
+            self.stats.tx_overflows = self.stats.tx_overflows.wrapping_add(1);
+        }
+    }
+
+    fn queue_front(&mut self, cmd: Command<'static>) {
+        if self.tx.is_full() {
+            self.tx.pop_back();
+            self.stats.tx_overflows = self.stats.tx_overflows.wrapping_add(1);
+        }
+        let _ = self.tx.push_front(cmd);
+    }
+
+    fn start_flush(&mut self, now: Instant) {
+        self.rx.clear();
+        self.tx.clear();
+        self.odometry.reset();
+        self.robot = RobotState::new(self.cfg.fallback_model);
+        self.sent_vel = None;
+        self.sent_rot_vel = None;
+        self.set_state(State::Flushing {
+            until: now + self.cfg.cycle + self.cfg.cycle,
+        });
+    }
+
+    fn send_sync(&mut self, now: Instant, step: u8) {
+        self.sync_attempts = self.sync_attempts.saturating_add(1);
+        if self.sync_attempts > self.cfg.max_sync_attempts {
+            return self.give_up(now);
+        }
+        self.queue(match step {
+            0 => Command::SYNC0,
+            1 => Command::SYNC1,
+            _ => Command::SYNC2,
+        });
+        self.set_state(State::Syncing { step, sent_at: now });
+    }
+
+    fn restart_sync(&mut self, now: Instant) {
+        self.sync_restarts = self.sync_restarts.saturating_add(1);
+        if self.sync_restarts > self.cfg.max_sync_restarts {
+            return self.give_up(now);
+        }
+        self.send_sync(now, 0);
+    }
+
+    fn drain_and_restart(&mut self, now: Instant, close: bool) {
+        self.sync_restarts = self.sync_restarts.saturating_add(1);
+        if self.sync_restarts > self.cfg.max_sync_restarts {
+            return self.give_up(now);
+        }
+        if close {
+            self.queue(Command::Close(Some(1)));
+        }
+        self.set_state(State::Draining {
+            until: now + self.cfg.cycle + self.cfg.cycle,
+        });
+    }
+
+    fn give_up(&mut self, now: Instant) {
+        warn!("link: handshake gave up");
+        self.stats.give_ups = self.stats.give_ups.wrapping_add(1);
+        self.event(Event::GaveUp);
+        self.tx.clear();
+        self.set_state(State::Failed {
+            retry_at: self.cfg.reconnect_delay.map(|d| now + d),
+        });
+    }
+
+    fn become_ready(&mut self, now: Instant) {
+        let l = self.robot.limits;
+        if self.cfg.enable_motors {
+            self.queue(Command::Enable(true));
+        }
+        if self.cfg.enable_sonar {
+            self.queue(Command::Sonar {
+                enable: true,
+                array: 0,
+            });
+        }
+        let clamp = |v: u16| v.min(i16::MAX as u16) as i16;
+        self.queue(Command::SetMaxVel {
+            vel_mm_s: clamp(l.trans_vel_max_mm_s),
+        });
+        self.queue(Command::SetAccel {
+            accel_mm_s2: clamp(l.trans_accel_mm_s2),
+        });
+        self.queue(Command::SetAccel {
+            accel_mm_s2: -clamp(l.trans_decel_mm_s2),
+        });
+        self.queue(Command::SetMaxRotVel {
+            rot_vel_deg_s: clamp(l.rot_vel_max_deg_s),
+        });
+        self.queue(Command::SetRotAccel {
+            accel_deg_s2: clamp(l.rot_accel_deg_s2),
+        });
+        self.queue(Command::SetRotAccel {
+            accel_deg_s2: -clamp(l.rot_decel_deg_s2),
+        });
+        self.stats.connects = self.stats.connects.wrapping_add(1);
+        self.event(Event::Connected);
+        info!("link: connected");
+        self.set_state(State::Ready { since: now });
+    }
+
+    fn apply_config(&mut self, c: &Config<'_>) {
+        let l = &mut self.robot.limits;
+        let keep = |new: u16, old: u16| if new == 0 { old } else { new };
+        l.trans_vel_top_mm_s = keep(c.trans_vel_top_mm_s, l.trans_vel_top_mm_s);
+        l.rot_vel_top_deg_s = keep(c.rot_vel_top_deg_s, l.rot_vel_top_deg_s);
+        l.trans_acc_top_mm_s2 = keep(c.trans_acc_top_mm_s2, l.trans_acc_top_mm_s2);
+        l.rot_acc_top_deg_s2 = keep(c.rot_acc_top_deg_s2, l.rot_acc_top_deg_s2);
+        let cap = |v: u16, old: u16, top: u16| keep(v, old).min(top);
+        l.trans_vel_max_mm_s = cap(
+            c.trans_vel_max_mm_s,
+            l.trans_vel_max_mm_s,
+            l.trans_vel_top_mm_s,
+        );
+        l.rot_vel_max_deg_s = cap(
+            c.rot_vel_max_deg_s,
+            l.rot_vel_max_deg_s,
+            l.rot_vel_top_deg_s,
+        );
+        l.trans_accel_mm_s2 = cap(
+            c.trans_accel_mm_s2,
+            l.trans_accel_mm_s2,
+            l.trans_acc_top_mm_s2,
+        );
+        l.trans_decel_mm_s2 = cap(
+            c.trans_decel_mm_s2,
+            l.trans_decel_mm_s2,
+            l.trans_acc_top_mm_s2,
+        );
+        l.rot_accel_deg_s2 = cap(c.rot_accel_deg_s2, l.rot_accel_deg_s2, l.rot_acc_top_deg_s2);
+        l.rot_decel_deg_s2 = cap(c.rot_decel_deg_s2, l.rot_decel_deg_s2, l.rot_acc_top_deg_s2);
+        self.robot.front_sonar = c.front_sonar != 0;
+        self.robot.rear_sonar = c.rear_sonar != 0;
+        self.robot.have_config = true;
+    }
+
+    fn on_sip(&mut self, now: Instant, sip: &Sip) {
+        self.stats.sips = self.stats.sips.wrapping_add(1);
+        let r = &mut self.robot;
+        self.odometry.update(sip.xpos, sip.ypos, sip.thpos_4096);
+        r.pose = self.odometry.pose(r.model);
+        r.last_sip = Some(now);
+        r.left_vel_mm_s = sip.left_vel_mm_s;
+        r.right_vel_mm_s = sip.right_vel_mm_s;
+        r.vel_mm_s = ((i32::from(sip.left_vel_mm_s) + i32::from(sip.right_vel_mm_s)) / 2) as i16;
+        r.rot_vel_ddeg_s = match sip.tail.rot_vel_ddeg_s {
+            Some(v) => i32::from(v),
+            None => r
+                .model
+                .wheel_rot_vel_ddeg_s(sip.left_vel_mm_s, sip.right_vel_mm_s),
+        };
+        r.battery_dv = sip.tail.battery_x10_dv.unwrap_or(u16::from(sip.battery_dv));
+        r.stall_bumpers = sip.stall_bumpers;
+        r.flags = sip.flags;
+        r.moving = sip.moving;
+        for s in &sip.sonar {
+            match r.sonar.get_mut(usize::from(s.number)) {
+                Some(slot) => {
+                    *slot = SonarSlot {
+                        range_mm: s.range_mm,
+                        at: Some(now),
+                    }
+                }
+                None => self.stats.bad_sonar_numbers = self.stats.bad_sonar_numbers.wrapping_add(1),
+            }
+        }
+    }
+
+    fn on_packet(&mut self, now: Instant, packet: ServerPacket<'_>) {
+        if let ServerPacket::Sip(sip) = &packet {
+            if matches!(self.state, State::Configuring { .. } | State::Ready { .. }) {
+                self.on_sip(now, sip);
+            }
+        }
+        match self.state {
+            State::Syncing { step, .. } => {
+                let id = packet.id();
+                if packet_id::is_sip_like(id) {
+                    // The server is already open: close it and start again.
+                    self.drain_and_restart(now, true);
+                } else if id == packet_id::RESET {
+                    self.drain_and_restart(now, false);
+                } else if id != step {
+                    self.restart_sync(now);
+                } else if step < 2 {
+                    self.send_sync(now, step + 1);
+                } else if let ServerPacket::Sync2(reply) = packet {
+                    self.robot.model =
+                        RobotModel::from_subtype(reply.subclass).unwrap_or(self.cfg.fallback_model);
+                    self.robot.limits = self.robot.model.limits;
+                    self.robot.name.clear();
+                    for c in reply.name.chars() {
+                        if self.robot.name.push(c).is_err() {
+                            break;
+                        }
+                    }
+                    self.set_state(State::Opening {
+                        at: now + self.cfg.cycle,
+                    });
+                } else {
+                    // Id 2 whose strings did not parse.
+                    self.restart_sync(now);
+                }
+            }
+            State::Configuring { .. } => {
+                if let ServerPacket::Config(c) = packet {
+                    self.apply_config(&c);
+                    self.become_ready(now);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Run the timers.
+    fn advance(&mut self, now: Instant) {
+        match self.state {
+            State::Idle | State::Failed { retry_at: None } => {}
+            State::Failed { retry_at: Some(t) } => {
+                if now >= t {
+                    self.connect(now);
+                }
+            }
+            State::Flushing { until } | State::Draining { until } => {
+                if now >= until {
+                    self.rx.clear();
+                    self.send_sync(now, 0);
+                }
+            }
+            State::Syncing { sent_at, .. } => {
+                if now.saturating_since(sent_at) >= self.cfg.sync_timeout {
+                    self.sync_timeouts = self.sync_timeouts.saturating_add(1);
+                    self.stats.sync_timeouts = self.stats.sync_timeouts.wrapping_add(1);
+                    if self.sync_timeouts > self.cfg.max_sync_timeouts {
+                        self.give_up(now);
+                    } else {
+                        if self.sync_timeouts >= 4 {
+                            // ARIA sends OPEN after the 4th timeout "to dislodge".
+                            self.queue(Command::Open(Some(1)));
+                        }
+                        self.send_sync(now, 0);
+                    }
+                }
+            }
+            State::Opening { at } => {
+                if now >= at {
+                    self.queue(Command::Open(Some(1)));
+                    self.queue(Command::Config(Some(1)));
+                    self.set_state(State::Configuring {
+                        since: now,
+                        requested: now,
+                    });
+                }
+            }
+            State::Configuring { since, requested } => {
+                if now.saturating_since(since) >= self.cfg.config_wait {
+                    self.become_ready(now);
+                } else if now.saturating_since(requested) >= self.cfg.config_retry {
+                    self.queue(Command::Config(Some(1)));
+                    self.set_state(State::Configuring {
+                        since,
+                        requested: now,
+                    });
+                }
+            }
+            State::Closing { at } => {
+                if now >= at {
+                    self.queue(Command::Close(Some(1)));
+                    self.event(Event::Closed);
+                    self.set_state(State::Idle);
+                }
+            }
+            State::Ready { since } => self.advance_ready(now, since),
+        }
+    }
+
+    fn advance_ready(&mut self, now: Instant, since: Instant) {
+        let last_sip = self.robot.last_sip.unwrap_or(since).max(since);
+        if now.saturating_since(last_sip) >= self.cfg.sip_timeout {
+            warn!("link: no SIP, server lost");
+            self.stats.losses = self.stats.losses.wrapping_add(1);
+            self.event(Event::Lost);
+            self.setpoint = None;
+            self.sync_timeouts = 0;
+            self.sync_restarts = 0;
+            self.sync_attempts = 0;
+            return self.start_flush(now);
+        }
+        if let Some((motion, at)) = self.setpoint {
+            let m = if now.saturating_since(at) > self.cfg.command_timeout {
+                Motion::STOP
+            } else {
+                motion
+            };
+            let keepalive = self.cfg.keepalive;
+            let due = |sent: Option<(i16, Instant)>, want: i16| match sent {
+                Some((v, t)) => v != want || now.saturating_since(t) >= keepalive,
+                None => true,
+            };
+            if due(self.sent_vel, m.vel_mm_s) {
+                self.queue(Command::Vel {
+                    vel_mm_s: m.vel_mm_s,
+                });
+                self.sent_vel = Some((m.vel_mm_s, now));
+            }
+            if due(self.sent_rot_vel, m.rot_vel_deg_s) {
+                self.queue(Command::RotVel {
+                    rot_vel_deg_s: m.rot_vel_deg_s,
+                });
+                self.sent_rot_vel = Some((m.rot_vel_deg_s, now));
+            }
+        }
+        let last_tx = self.last_tx.unwrap_or(since).max(since);
+        if self.tx.is_empty() && now.saturating_since(last_tx) >= self.cfg.keepalive {
+            self.queue(Command::Pulse);
+        }
+    }
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+    use crate::wire::{Frame, SonarReading, Sync2Reply};
+    use std::vec::Vec;
+
+    fn ms(v: u64) -> Instant {
+        Instant::from_millis(v)
+    }
+
+    /// A minimal scripted ARCOS server for the state-machine tests.
+    struct FakeServer {
+        rx: Receiver,
+        /// Answer at all.
+        alive: bool,
+        /// Answer CONFIG.
+        config: bool,
+        /// Opened by OPEN; sends SIPs every 100 ms.
+        open: bool,
+        /// Reply to SYNC0 with a SIP (already open from an earlier client).
+        stale_open: bool,
+        next_sip: Instant,
+        x: u16,
+        /// Every command received, with its time.
+        log: Vec<(Instant, Vec<u8>)>,
+    }
+
+    impl FakeServer {
+        fn new() -> Self {
+            FakeServer {
+                rx: Receiver::new(),
+                alive: true,
+                config: true,
+                open: false,
+                stale_open: false,
+                next_sip: Instant::ZERO,
+                x: 0,
+                log: Vec::new(),
+            }
+        }
+
+        fn sip(&mut self) -> Vec<u8> {
+            let mut sip = Sip {
+                xpos: self.x,
+                left_vel_mm_s: 100,
+                right_vel_mm_s: 100,
+                battery_dv: 128,
+                flags: Flags(0x1F),
+                ..Sip::default()
+            };
+            sip.sonar
+                .push(SonarReading {
+                    number: 3,
+                    range_mm: 1234,
+                })
+                .unwrap();
+            self.x = self.x.wrapping_add(10);
+            let mut buf = [0u8; 200];
+            let n = sip.emit(&mut buf).unwrap();
+            buf[..n].to_vec()
+        }
+
+        /// Take the client's bytes; return the reply bytes.
+        fn handle(&mut self, now: Instant, mut bytes: &[u8]) -> Vec<u8> {
+            let mut out = Vec::new();
+            while !bytes.is_empty() {
+                let n = self.rx.feed(bytes);
+                bytes = &bytes[n..];
+                while let Some(f) = self.rx.poll() {
+                    let raw = f.as_bytes().to_vec();
+                    self.log.push((now, raw.clone()));
+                    if !self.alive {
+                        continue;
+                    }
+                    let frame = Frame::new_checked(&raw[..]).unwrap();
+                    let mut buf = [0u8; 200];
+                    match (Command::parse(&frame).unwrap(), self.open) {
+                        (Command::Pulse, false) if self.stale_open => out.extend(self.sip()),
+                        (Command::Pulse | Command::Open(None), false) => {
+                            out.extend_from_slice(&raw)
+                        }
+                        (Command::Close(None), false) => {
+                            let r = Sync2Reply {
+                                name: "robot1",
+                                class: "Pioneer",
+                                subclass: "p3at-sh",
+                            };
+                            let n = r.emit(&mut buf).unwrap();
+                            out.extend_from_slice(&buf[..n]);
+                        }
+                        (Command::Open(Some(_)), false) => {
+                            self.open = true;
+                            self.next_sip = now;
+                        }
+                        (Command::Close(Some(_)), _) => {
+                            self.open = false;
+                            self.stale_open = false;
+                        }
+                        (Command::Config(_), true) if self.config => {
+                            let c = Config {
+                                trans_vel_top_mm_s: 1200,
+                                rot_vel_top_deg_s: 300,
+                                trans_acc_top_mm_s2: 1000,
+                                rot_acc_top_deg_s2: 100,
+                                trans_vel_max_mm_s: 750,
+                                rot_vel_max_deg_s: 100,
+                                trans_accel_mm_s2: 300,
+                                trans_decel_mm_s2: 300,
+                                rot_accel_deg_s2: 100,
+                                rot_decel_deg_s2: 100,
+                                front_sonar: 1,
+                                rear_sonar: 0,
+                                ..Config::default()
+                            };
+                            let n = c.emit(&mut buf).unwrap();
+                            out.extend_from_slice(&buf[..n]);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            out
+        }
+
+        fn tick(&mut self, now: Instant) -> Vec<u8> {
+            if self.open && self.alive && now >= self.next_sip {
+                self.next_sip = now + Duration::from_millis(100);
+                return self.sip();
+            }
+            Vec::new()
+        }
+
+        fn commands(&self) -> Vec<(u64, Vec<u8>)> {
+            self.log
+                .iter()
+                .map(|(t, b)| (t.as_millis(), b.clone()))
+                .collect()
+        }
+
+        fn ids(&self) -> Vec<u8> {
+            self.log.iter().map(|(_, b)| b[3]).collect()
+        }
+    }
+
+    /// Run the link against the server in 10 ms steps over [from, to).
+    fn run(link: &mut Link, srv: &mut FakeServer, from: u64, to: u64) {
+        let mut buf = [0u8; 256];
+        let mut t = from;
+        while t < to {
+            let now = ms(t);
+            let n = link.poll_transmit(now, &mut buf);
+            let reply = srv.handle(now, &buf[..n]);
+            link.receive(now, &reply);
+            let sip = srv.tick(now);
+            link.receive(now, &sip);
+            t += 10;
+        }
+    }
+
+    fn emit(cmd: Command<'_>) -> Vec<u8> {
+        let mut buf = [0u8; 64];
+        let n = cmd.emit(&mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    #[test]
+    fn handshake_matches_aria_sequence() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 1500);
+        assert!(link.is_ready(), "state {}", link.state());
+        let log = srv.commands();
+        // Spec §4.1, byte for byte.
+        let expect: [&[u8]; 5] = [
+            &[0xFA, 0xFB, 0x03, 0x00, 0x00, 0x00],
+            &[0xFA, 0xFB, 0x03, 0x01, 0x00, 0x01],
+            &[0xFA, 0xFB, 0x03, 0x02, 0x00, 0x02],
+            &[0xFA, 0xFB, 0x06, 0x01, 0x3B, 0x01, 0x00, 0x02, 0x3B],
+            &[0xFA, 0xFB, 0x06, 0x12, 0x3B, 0x01, 0x00, 0x13, 0x3B],
+        ];
+        for (i, e) in expect.iter().enumerate() {
+            assert_eq!(log[i].1, *e, "packet {i}");
+        }
+        // Flush of two cycles, then one SYNC per echo; OPEN one cycle after SYNC2.
+        assert_eq!(log[0].0, 200);
+        assert_eq!(log[3].0 - log[2].0, 100);
+        // Ready: ENABLE 1, SONAR 1, then the working limits from CONFIG.
+        let after: Vec<Vec<u8>> = log[5..11].iter().map(|(_, b)| b.clone()).collect();
+        assert_eq!(
+            after,
+            [
+                emit(Command::Enable(true)),
+                emit(Command::Sonar {
+                    enable: true,
+                    array: 0
+                }),
+                emit(Command::SetMaxVel { vel_mm_s: 750 }),
+                emit(Command::SetAccel { accel_mm_s2: 300 }),
+                emit(Command::SetAccel { accel_mm_s2: -300 }),
+                emit(Command::SetMaxRotVel { rot_vel_deg_s: 100 }),
+            ]
+        );
+        let r = link.robot();
+        assert_eq!(r.model.subtype, "p3at-sh");
+        assert_eq!(r.name.as_str(), "robot1");
+        assert!(r.have_config && r.front_sonar && !r.rear_sonar);
+        assert_eq!(r.limits.trans_vel_max_mm_s, 750);
+        assert_eq!(link.take_event(), Some(Event::Connected));
+        assert_eq!(link.stats().connects, 1);
+    }
+
+    #[test]
+    fn robot_state_follows_sips() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        let r = link.robot();
+        let sips = link.stats().sips;
+        assert!(sips >= 15, "{sips}");
+        // 10 mm per SIP from the reference SIP on.
+        assert_eq!(r.pose.x_mm, 10 * (sips as i32 - 1));
+        assert_eq!(r.vel_mm_s, 100);
+        assert_eq!(r.rot_vel_ddeg_s, 0);
+        assert_eq!(r.battery_dv, 128);
+        assert!(r.flags.motors_enabled());
+        assert_eq!(r.sonar[3].range_mm, 1234);
+        let age = r.sonar[3].age(ms(2000)).unwrap();
+        assert!(age <= Duration::from_millis(100), "{age}");
+        assert_eq!(r.sonar[3].fresh(ms(2500), Duration::from_millis(300)), None);
+        assert_eq!(r.sonar[4].at, None);
+    }
+
+    #[test]
+    fn no_server_retries_then_gives_up_then_retries() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        srv.alive = false;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 6300);
+        assert_eq!(
+            link.state(),
+            State::Failed {
+                retry_at: Some(ms(7200))
+            }
+        );
+        assert_eq!(link.take_event(), Some(Event::GaveUp));
+        let ids = srv.ids();
+        // Six SYNC0s a second apart; OPEN before the 5th and 6th ("to dislodge").
+        assert_eq!(ids, [0, 0, 0, 0, 1, 0, 1, 0]);
+        let times: Vec<u64> = srv.commands().iter().map(|c| c.0).collect();
+        assert_eq!(times, [200, 1200, 2200, 3200, 4200, 4200, 5200, 5200]);
+        assert_eq!(link.stats().sync_timeouts, 6);
+        // The server comes back: the link reconnects after the reconnect delay.
+        srv.alive = true;
+        run(&mut link, &mut srv, 6300, 9000);
+        assert!(link.is_ready(), "{}", link.state());
+    }
+
+    #[test]
+    fn no_retry_without_reconnect_delay() {
+        let cfg = LinkConfig {
+            reconnect_delay: None,
+            ..LinkConfig::default()
+        };
+        let mut link = Link::new(cfg);
+        let mut srv = FakeServer::new();
+        srv.alive = false;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 20_000);
+        assert_eq!(link.state(), State::Failed { retry_at: None });
+        assert_eq!(link.poll_at(), None);
+    }
+
+    #[test]
+    fn server_already_open_gets_closed() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        srv.stale_open = true;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        assert!(link.is_ready(), "{}", link.state());
+        let cmds = srv.commands();
+        assert_eq!(cmds[0], (200, emit(Command::SYNC0)));
+        assert_eq!(cmds[1], (210, emit(Command::Close(Some(1)))));
+        // Two cycles of draining, then SYNC0 again.
+        assert_eq!(cmds[2], (400, emit(Command::SYNC0)));
+    }
+
+    #[test]
+    fn wrong_reply_restarts_at_sync0_and_restarts_are_bounded() {
+        let mut link = Link::new(LinkConfig::default());
+        link.connect(ms(0));
+        let mut buf = [0u8; 64];
+        let mut sync0s = 0;
+        let mut t = 0;
+        // A server that always answers with the SYNC1 echo.
+        while t < 5000 && !matches!(link.state(), State::Failed { .. }) {
+            let n = link.poll_transmit(ms(t), &mut buf);
+            if n > 0 {
+                sync0s += buf[..n]
+                    .windows(6)
+                    .filter(|w| *w == [0xFA, 0xFB, 3, 0, 0, 0])
+                    .count();
+                link.receive(ms(t), &[0xFA, 0xFB, 0x03, 0x01, 0x00, 0x01]);
+            }
+            t += 10;
+        }
+        assert_eq!(
+            link.state(),
+            State::Failed {
+                retry_at: Some(ms(t - 10 + 1000))
+            }
+        );
+        assert_eq!(sync0s, 11, "the first SYNC0 and 10 restarts");
+    }
+
+    #[test]
+    fn config_missing_uses_model_defaults_after_one_second() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        srv.config = false;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2500);
+        assert!(link.is_ready());
+        let cmds = srv.commands();
+        let config_times: Vec<u64> = cmds.iter().filter(|c| c.1[3] == 18).map(|c| c.0).collect();
+        let open = cmds
+            .iter()
+            .find(|c| c.1[3] == 1 && c.1.len() == 9)
+            .unwrap()
+            .0;
+        assert_eq!(
+            config_times,
+            [open, open + 200, open + 400, open + 600, open + 800]
+        );
+        let r = link.robot();
+        assert!(!r.have_config);
+        assert_eq!(r.limits, crate::model::P3AT_SH.limits);
+    }
+
+    #[test]
+    fn keepalive_never_lets_the_watchdog_fire() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 20_000);
+        assert!(link.is_ready());
+        let times: Vec<u64> = srv.commands().iter().map(|c| c.0).collect();
+        let max_gap = times.windows(2).map(|w| w[1] - w[0]).max().unwrap();
+        assert!(max_gap <= 500, "gap {max_gap} ms");
+        // Idle and ready: PULSEs, about two a second, not a flood.
+        let pulses = srv
+            .commands()
+            .iter()
+            .filter(|c| c.0 > 5000 && c.1 == emit(Command::Pulse))
+            .count();
+        assert!((28..=31).contains(&pulses), "{pulses}");
+    }
+
+    #[test]
+    fn motion_is_sent_refreshed_and_stops_when_stale() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        let start = srv.log.len();
+        // The application renews its setpoint every 100 ms until t = 4000, then dies.
+        for t in (2000..4000).step_by(100) {
+            link.set_motion(
+                ms(t),
+                Motion {
+                    vel_mm_s: 300,
+                    rot_vel_deg_s: -20,
+                },
+            );
+            run(&mut link, &mut srv, t, t + 100);
+        }
+        run(&mut link, &mut srv, 4000, 6000);
+        let cmds: Vec<(u64, Command<'_>)> = srv.log[start..]
+            .iter()
+            .map(|(t, b)| (t.as_millis(), b.as_slice()))
+            .map(|(t, b)| {
+                let f = Frame::new_checked(b).unwrap();
+                (t, Command::parse_parts(f.id(), &b[4..b.len() - 2]).unwrap())
+            })
+            .collect();
+        let vels: Vec<(u64, i16)> = cmds
+            .iter()
+            .filter_map(|(t, c)| match c {
+                Command::Vel { vel_mm_s } => Some((*t, *vel_mm_s)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(vels[0], (2000, 300));
+        // Refreshed every 500 ms while the setpoint holds.
+        assert_eq!(vels[1], (2500, 300));
+        // The last setpoint was at 3900: stale after 600 ms, VEL 0 at 4510 at the latest.
+        let stop = vels.iter().find(|v| v.1 == 0).unwrap();
+        assert!(stop.0 > 4400 && stop.0 <= 4510, "{stop:?}");
+        assert!(vels.iter().filter(|v| v.0 > stop.0).all(|v| v.1 == 0));
+        assert!(cmds.contains(&(2000, Command::RotVel { rot_vel_deg_s: -20 })));
+    }
+
+    #[test]
+    fn lost_server_is_detected_and_reconnected() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        assert!(link.is_ready());
+        assert_eq!(link.take_event(), Some(Event::Connected));
+        link.set_motion(
+            ms(2000),
+            Motion {
+                vel_mm_s: 200,
+                rot_vel_deg_s: 0,
+            },
+        );
+        // The server resets: it stops sending SIPs and waits for SYNC0.
+        srv.open = false;
+        let lost_from = srv.log.len();
+        run(&mut link, &mut srv, 2000, 3200);
+        assert_eq!(link.take_event(), Some(Event::Lost));
+        assert!(
+            srv.log[lost_from..]
+                .iter()
+                .any(|c| c.1 == emit(Command::SYNC0))
+        );
+        run(&mut link, &mut srv, 3200, 5000);
+        assert!(link.is_ready());
+        assert_eq!(link.take_event(), Some(Event::Connected));
+        // The old setpoint does not survive the reconnection.
+        let after: Vec<&Vec<u8>> = srv.log[lost_from..].iter().map(|c| &c.1).collect();
+        assert!(
+            !after
+                .iter()
+                .rev()
+                .take(10)
+                .any(|b| **b == emit(Command::Vel { vel_mm_s: 200 }))
+        );
+        assert_eq!(link.stats().losses, 1);
+        assert_eq!(link.stats().connects, 2);
+    }
+
+    #[test]
+    fn disconnect_like_aria() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        let start = srv.log.len();
+        link.disconnect(ms(2000));
+        run(&mut link, &mut srv, 2000, 2500);
+        let tail: Vec<(u64, Vec<u8>)> = srv.commands()[start..].to_vec();
+        assert_eq!(
+            tail,
+            [
+                (2000, emit(Command::Vel { vel_mm_s: 0 })),
+                (2000, emit(Command::RotVel { rot_vel_deg_s: 0 })),
+                (2000, emit(Command::Enable(false))),
+                (2100, emit(Command::Close(Some(1)))),
+            ]
+        );
+        assert_eq!(link.state(), State::Idle);
+        assert!(!srv.open);
+    }
+
+    #[test]
+    fn emergency_stop_jumps_the_queue() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        link.set_motion(
+            ms(2000),
+            Motion {
+                vel_mm_s: 500,
+                rot_vel_deg_s: 0,
+            },
+        );
+        link.emergency_stop(ms(2000));
+        let mut buf = [0u8; 64];
+        let n = link.poll_transmit(ms(2000), &mut buf);
+        assert_eq!(&buf[..6], &emit(Command::EStop)[..]);
+        assert_eq!(
+            &buf[6..n],
+            &[
+                emit(Command::Vel { vel_mm_s: 0 }),
+                emit(Command::RotVel { rot_vel_deg_s: 0 })
+            ]
+            .concat()[..]
+        );
+    }
+
+    #[test]
+    fn small_output_buffer_keeps_commands_for_later() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        link.set_motion(
+            ms(2000),
+            Motion {
+                vel_mm_s: 100,
+                rot_vel_deg_s: 5,
+            },
+        );
+        let mut buf = [0u8; 10];
+        assert_eq!(link.poll_transmit(ms(2000), &mut buf), 9);
+        assert_eq!(link.poll_transmit(ms(2000), &mut buf), 9);
+        assert_eq!(link.poll_transmit(ms(2000), &mut buf), 0);
+        assert_eq!(link.poll_transmit(ms(2000), &mut [0u8; 3]), 0);
+    }
+}
