@@ -715,10 +715,10 @@ impl Link {
     }
 
     fn on_packet(&mut self, now: Instant, packet: ServerPacket<'_>) {
-        if let ServerPacket::Sip(sip) = &packet {
-            if matches!(self.state, State::Configuring { .. } | State::Ready { .. }) {
-                self.on_sip(now, sip);
-            }
+        if let ServerPacket::Sip(sip) = &packet
+            && matches!(self.state, State::Configuring { .. } | State::Ready { .. })
+        {
+            self.on_sip(now, sip);
         }
         match self.state {
             State::Syncing { step, .. } => {

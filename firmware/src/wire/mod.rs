@@ -43,8 +43,8 @@ pub use frame::{
 };
 pub use receiver::{RX_BUF_LEN, Receiver, ReceiverStats};
 pub use server::{
-    Config, Flags, MAX_SONAR_PER_SIP, ServerPacket, Sip, SipTail, SonarReading, StallBumpers,
-    Sync2Reply, packet_id,
+    Config, Flags, MAX_SONAR_PER_SIP, ServerPacket, Sip, SipIo, SipTail, SonarReading,
+    StallBumpers, Sync2Reply, packet_id,
 };
 
 use core::fmt;
