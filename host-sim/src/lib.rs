@@ -1,0 +1,6 @@
+//! The desktop half of the project. Today it holds the ARIA packet inspector
+//! ([`aria`]); the simulated Pioneer, world and experiments come next.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod aria;
