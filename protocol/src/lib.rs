@@ -1,4 +1,87 @@
-//! Robot-to-robot messages. Not implemented yet (issue 3): this crate is empty so the
-//! workspace layout is in place.
+//! The robots' radio language: neighbour state, consensus goals, mission configuration and
+//! fleet commands, serialized with postcard, framed, integrity-checked and authenticated.
+//!
+//! `no_std`, heap-free, `unsafe`-free. Every buffer is a fixed array sized at compile
+//! time from postcard's `MaxSize` ([`MAX_FRAME_LEN`], [`MAX_STREAM_FRAME_LEN`]).
+//!
+//! Layers:
+//!
+//! * [`msg`]: the messages. Units are in the field names (`x_mm`, `heading_mrad`).
+//! * [`frame`]: one frame = header (version, kind, sender, epoch, sequence) + postcard
+//!   payload + a 128-bit keyed BLAKE2s tag over both + a CRC-16. [`Endpoint::seal`] builds
+//!   frames; [`Endpoint::open`] checks integrity, version, tag, kind and the per-sender
+//!   replay window, then decodes. A datagram link (UDP) carries one frame per datagram.
+//! * [`stream`]: for a byte-stream radio, each frame is COBS-encoded and ends in `0x00`;
+//!   [`StreamDecoder`] is fed any chunking and hands out frames.
+//!
+//! The byte layout is frozen in `WIRE.md` and by golden tests: a changed byte is a
+//! [`PROTOCOL_VERSION`] bump. Decoding never panics on any input.
 #![cfg_attr(not(test), no_std)]
 #![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod frame;
+pub mod msg;
+pub mod stream;
+
+pub use frame::{
+    Endpoint, HEADER_LEN, Header, Key, MAX_FRAME_LEN, MAX_PAYLOAD_LEN, MIN_FRAME_LEN,
+    REPLAY_WINDOW, ReplayWindow, TAG_LEN,
+};
+pub use msg::{
+    ConsensusGoal, FleetCommand, Gains, Kind, MAX_ROBOTS, Message, Mission, NeighbourState,
+    OPERATOR_ID, Phase, PointMm, PointUm,
+};
+pub use stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
+
+/// The protocol version carried in every header.
+pub const PROTOCOL_VERSION: u8 = 1;
+
+/// Why a frame was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum Error {
+    /// Shorter than a header, tag and CRC.
+    Truncated,
+    /// Longer than [`MAX_FRAME_LEN`] (or a stream frame longer than its buffer).
+    Oversized,
+    /// The CRC does not match: the bytes were damaged in transit (or COBS was invalid).
+    BadIntegrity,
+    /// The MAC tag does not match: wrong fleet key or a forged frame.
+    BadTag,
+    /// A sequence number already seen, or older than the replay window.
+    Replayed,
+    /// A protocol version this build does not speak.
+    UnknownVersion,
+    /// A message kind this build does not know.
+    UnknownKind,
+    /// The payload does not decode as its kind, or breaks a message invariant.
+    Malformed,
+    /// The output buffer is too small.
+    BufferTooSmall,
+    /// The replay window tracks as many senders as it can; a new one is refused.
+    TooManyPeers,
+}
+
+impl core::fmt::Display for Error {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Error::Truncated => "frame truncated",
+            Error::Oversized => "frame too long",
+            Error::BadIntegrity => "integrity check failed",
+            Error::BadTag => "authentication tag mismatch",
+            Error::Replayed => "replayed or too old",
+            Error::UnknownVersion => "unknown protocol version",
+            Error::UnknownKind => "unknown message kind",
+            Error::Malformed => "malformed payload",
+            Error::BufferTooSmall => "output buffer too small",
+            Error::TooManyPeers => "too many senders to track",
+        })
+    }
+}
+
+impl core::error::Error for Error {}
+
+/// The protocol's result type.
+pub type Result<T> = core::result::Result<T, Error>;

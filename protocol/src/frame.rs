@@ -1,0 +1,404 @@
+//! One frame: `header | postcard payload | BLAKE2s-128 tag | CRC-16` (see `WIRE.md`).
+//!
+//! ```text
+//! offset  size  field
+//! 0       1     version (1)
+//! 1       1     kind (1 neighbour state, 2 consensus goal, 3 mission, 4 fleet command)
+//! 2       1     sender id (0 = operator station)
+//! 3       2     epoch, little-endian (the sender's boot counter)
+//! 5       4     sequence, little-endian (per sender and epoch, from 0)
+//! 9       n     payload: the message, postcard
+//! 9+n     16    tag: keyed BLAKE2s-128 (fleet key, personal "PioneerF") of bytes 0..9+n
+//! 25+n    2     CRC-16/CCITT-FALSE of bytes 0..25+n, little-endian
+//! ```
+//!
+//! [`Endpoint::open`] checks, in order: length, CRC (a damaged frame is
+//! [`Error::BadIntegrity`], not a forgery), version, tag, kind, the replay window, then
+//! decodes; only a frame that passes everything moves the sender's window.
+
+use blake2::Blake2sMac;
+use blake2::digest::consts::U16;
+use blake2::digest::{FixedOutput, Mac};
+
+use crate::msg::{Kind, MAX_PAYLOAD, Message};
+use crate::{Error, PROTOCOL_VERSION, Result};
+
+/// Header bytes.
+pub const HEADER_LEN: usize = 9;
+/// Tag bytes.
+pub const TAG_LEN: usize = 16;
+/// CRC bytes.
+pub const CRC_LEN: usize = 2;
+/// The longest payload.
+pub const MAX_PAYLOAD_LEN: usize = MAX_PAYLOAD;
+/// The shortest frame: empty payload.
+pub const MIN_FRAME_LEN: usize = HEADER_LEN + TAG_LEN + CRC_LEN;
+/// The longest frame; every frame buffer is this big.
+pub const MAX_FRAME_LEN: usize = MIN_FRAME_LEN + MAX_PAYLOAD_LEN;
+/// How far back (in sequence numbers) a reordered frame is still accepted once.
+pub const REPLAY_WINDOW: u64 = 64;
+/// How many senders the replay window tracks.
+pub const MAX_PEERS: usize = 16;
+
+const PERSONAL: &[u8; 8] = b"PioneerF";
+
+/// The fleet's shared 256-bit key.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Key(pub [u8; 32]);
+
+impl core::fmt::Debug for Key {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("Key(..)")
+    }
+}
+
+/// The fixed header of every frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Header {
+    /// Protocol version.
+    pub version: u8,
+    /// Message kind.
+    pub kind: Kind,
+    /// Sender id.
+    pub sender: u8,
+    /// Sender's boot epoch; a higher epoch restarts its sequence numbers.
+    pub epoch: u16,
+    /// Sequence number within the epoch.
+    pub seq: u32,
+}
+
+impl Header {
+    fn to_bytes(self) -> [u8; HEADER_LEN] {
+        let mut b = [0u8; HEADER_LEN];
+        b[0] = self.version;
+        b[1] = self.kind as u8;
+        b[2] = self.sender;
+        b[3..5].copy_from_slice(&self.epoch.to_le_bytes());
+        b[5..9].copy_from_slice(&self.seq.to_le_bytes());
+        b
+    }
+
+    /// The (epoch, seq) pair as one number ordered like time.
+    const fn counter(&self) -> u64 {
+        ((self.epoch as u64) << 32) | self.seq as u64
+    }
+}
+
+/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection).
+pub fn crc16(bytes: &[u8]) -> u16 {
+    let mut crc: u16 = 0xFFFF;
+    for &b in bytes {
+        crc ^= u16::from(b) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+fn tag(key: &Key, bytes: &[u8]) -> [u8; TAG_LEN] {
+    // The key is 32 bytes and the personalisation 8: both within BLAKE2s limits, so
+    // construction cannot fail; a failure would give an all-zero tag that never verifies.
+    match Blake2sMac::<U16>::new_with_salt_and_personal(&key.0, &[], PERSONAL) {
+        Ok(mut mac) => {
+            mac.update(bytes);
+            mac.finalize_fixed().into()
+        }
+        Err(_) => [0; TAG_LEN],
+    }
+}
+
+/// Constant-time comparison.
+fn tags_equal(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// Per-sender replay protection: the highest (epoch, seq) seen and a bitmap of the
+/// [`REPLAY_WINDOW`] before it.
+#[derive(Debug, Clone)]
+pub struct ReplayWindow {
+    peers: [Option<Peer>; MAX_PEERS],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Peer {
+    sender: u8,
+    highest: u64,
+    /// Bit i set: `highest - i` was seen (bit 0 is `highest` itself).
+    seen: u64,
+}
+
+impl Default for ReplayWindow {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ReplayWindow {
+    /// An empty window.
+    pub const fn new() -> Self {
+        ReplayWindow {
+            peers: [None; MAX_PEERS],
+        }
+    }
+
+    /// Check a header without recording it.
+    pub fn check(&self, h: &Header) -> Result<()> {
+        let c = h.counter();
+        match self.peers.iter().flatten().find(|p| p.sender == h.sender) {
+            None if self.peers.iter().all(Option::is_some) => Err(Error::TooManyPeers),
+            None => Ok(()),
+            Some(p) if c > p.highest => Ok(()),
+            Some(p) => {
+                let back = p.highest - c;
+                if back >= REPLAY_WINDOW || p.seen & (1 << back) != 0 {
+                    Err(Error::Replayed)
+                } else {
+                    Ok(())
+                }
+            }
+        }
+    }
+
+    /// Record a header that passed [`Self::check`] and everything else.
+    pub fn commit(&mut self, h: &Header) {
+        let c = h.counter();
+        if let Some(p) = self
+            .peers
+            .iter_mut()
+            .flatten()
+            .find(|p| p.sender == h.sender)
+        {
+            if c > p.highest {
+                let shift = c - p.highest;
+                p.seen = if shift >= 64 { 0 } else { p.seen << shift };
+                p.seen |= 1;
+                p.highest = c;
+            } else {
+                let back = p.highest - c;
+                if back < REPLAY_WINDOW {
+                    p.seen |= 1 << back;
+                }
+            }
+        } else if let Some(slot) = self.peers.iter_mut().find(|p| p.is_none()) {
+            *slot = Some(Peer {
+                sender: h.sender,
+                highest: c,
+                seen: 1,
+            });
+        }
+    }
+
+    /// Forget a sender (an operator's reset, or a robot replaced).
+    pub fn forget(&mut self, sender: u8) {
+        for p in &mut self.peers {
+            if p.is_some_and(|p| p.sender == sender) {
+                *p = None;
+            }
+        }
+    }
+}
+
+/// One robot's (or the operator's) end of the radio: seals outgoing frames with its own
+/// id and sequence numbers and opens incoming ones against the replay window.
+#[derive(Debug, Clone)]
+pub struct Endpoint {
+    key: Key,
+    sender: u8,
+    epoch: u16,
+    next_seq: u32,
+    replay: ReplayWindow,
+}
+
+impl Endpoint {
+    /// Make an endpoint. `epoch` must grow across reboots (a boot counter kept in flash),
+    /// or peers will refuse the restarted sequence numbers as replays.
+    pub const fn new(key: Key, sender: u8, epoch: u16) -> Self {
+        Endpoint {
+            key,
+            sender,
+            epoch,
+            next_seq: 0,
+            replay: ReplayWindow::new(),
+        }
+    }
+
+    /// Return this endpoint's sender id.
+    pub const fn sender(&self) -> u8 {
+        self.sender
+    }
+
+    /// Return the replay window, to forget a peer.
+    pub fn replay_window(&mut self) -> &mut ReplayWindow {
+        &mut self.replay
+    }
+
+    /// Seal a message into `out`; return the frame length.
+    pub fn seal(&mut self, msg: &Message, out: &mut [u8]) -> Result<usize> {
+        let header = Header {
+            version: PROTOCOL_VERSION,
+            kind: msg.kind(),
+            sender: self.sender,
+            epoch: self.epoch,
+            seq: self.next_seq,
+        };
+        let n = seal_with(&self.key, &header, msg, out)?;
+        // At 2^32 frames the epoch moves on (about 13 years at 10 frames/s).
+        match self.next_seq.checked_add(1) {
+            Some(s) => self.next_seq = s,
+            None => {
+                self.next_seq = 0;
+                self.epoch = self.epoch.wrapping_add(1);
+            }
+        }
+        Ok(n)
+    }
+
+    /// Check and decode a frame. Frames from this endpoint's own id are refused as
+    /// replays (a radio hears itself).
+    pub fn open(&mut self, frame: &[u8]) -> Result<(Header, Message)> {
+        let (header, msg) = open_with(&self.key, frame)?;
+        if header.sender == self.sender {
+            return Err(Error::Replayed);
+        }
+        self.replay.check(&header)?;
+        self.replay.commit(&header);
+        Ok((header, msg))
+    }
+}
+
+/// Seal a message with an explicit header (tests, golden vectors).
+pub fn seal_with(key: &Key, header: &Header, msg: &Message, out: &mut [u8]) -> Result<usize> {
+    if out.len() < MIN_FRAME_LEN {
+        return Err(Error::BufferTooSmall);
+    }
+    out[..HEADER_LEN].copy_from_slice(&header.to_bytes());
+    let room = out.len() - MIN_FRAME_LEN;
+    let body = &mut out[HEADER_LEN..HEADER_LEN + room];
+    let n = match msg {
+        Message::NeighbourState(m) => postcard::to_slice(m, body),
+        Message::ConsensusGoal(m) => postcard::to_slice(m, body),
+        Message::Mission(m) => postcard::to_slice(m, body),
+        Message::FleetCommand(m) => postcard::to_slice(m, body),
+    }
+    .map_err(|_| Error::BufferTooSmall)?
+    .len();
+    let signed = HEADER_LEN + n;
+    let t = tag(key, &out[..signed]);
+    out[signed..signed + TAG_LEN].copy_from_slice(&t);
+    let crc = crc16(&out[..signed + TAG_LEN]);
+    out[signed + TAG_LEN..signed + TAG_LEN + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
+    Ok(signed + TAG_LEN + CRC_LEN)
+}
+
+/// Check and decode a frame without replay protection.
+pub fn open_with(key: &Key, frame: &[u8]) -> Result<(Header, Message)> {
+    if frame.len() < MIN_FRAME_LEN {
+        return Err(Error::Truncated);
+    }
+    if frame.len() > MAX_FRAME_LEN {
+        return Err(Error::Oversized);
+    }
+    let (body, crc) = frame.split_at(frame.len() - CRC_LEN);
+    if crc16(body) != u16::from_le_bytes([crc[0], crc[1]]) {
+        return Err(Error::BadIntegrity);
+    }
+    if body[0] != PROTOCOL_VERSION {
+        return Err(Error::UnknownVersion);
+    }
+    let (signed, carried) = body.split_at(body.len() - TAG_LEN);
+    if !tags_equal(&tag(key, signed), carried) {
+        return Err(Error::BadTag);
+    }
+    let kind = Kind::from_u8(signed[1]).ok_or(Error::UnknownKind)?;
+    let header = Header {
+        version: signed[0],
+        kind,
+        sender: signed[2],
+        epoch: u16::from_le_bytes([signed[3], signed[4]]),
+        seq: u32::from_le_bytes([signed[5], signed[6], signed[7], signed[8]]),
+    };
+    let payload = &signed[HEADER_LEN..];
+    let msg = decode_payload(kind, payload)?;
+    Ok((header, msg))
+}
+
+fn decode_payload(kind: Kind, payload: &[u8]) -> Result<Message> {
+    fn whole<'a, T: serde::Deserialize<'a>>(p: &'a [u8]) -> Result<T> {
+        match postcard::take_from_bytes::<T>(p) {
+            Ok((v, [])) => Ok(v),
+            _ => Err(Error::Malformed),
+        }
+    }
+    let msg = match kind {
+        Kind::NeighbourState => Message::NeighbourState(whole(payload)?),
+        Kind::ConsensusGoal => Message::ConsensusGoal(whole(payload)?),
+        Kind::Mission => {
+            let m: crate::msg::Mission = whole(payload)?;
+            if !m.validate() {
+                return Err(Error::Malformed);
+            }
+            Message::Mission(m)
+        }
+        Kind::FleetCommand => Message::FleetCommand(whole(payload)?),
+    };
+    Ok(msg)
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn crc_check_value() {
+        assert_eq!(crc16(b"123456789"), 0x29B1);
+    }
+
+    fn h(sender: u8, epoch: u16, seq: u32) -> Header {
+        Header {
+            version: 1,
+            kind: Kind::FleetCommand,
+            sender,
+            epoch,
+            seq,
+        }
+    }
+
+    #[test]
+    fn replay_window_rules() {
+        let mut w = ReplayWindow::new();
+        for s in [10, 12, 11] {
+            w.check(&h(1, 0, s)).unwrap();
+            w.commit(&h(1, 0, s));
+        }
+        assert_eq!(w.check(&h(1, 0, 11)), Err(Error::Replayed));
+        assert_eq!(w.check(&h(1, 0, 12)), Err(Error::Replayed));
+        w.check(&h(1, 0, 9)).unwrap();
+        w.commit(&h(1, 0, 100));
+        // 100 - 36 = 64: just outside the window.
+        assert_eq!(w.check(&h(1, 0, 36)), Err(Error::Replayed));
+        w.check(&h(1, 0, 37)).unwrap();
+        // A new epoch restarts the sequence.
+        w.check(&h(1, 1, 0)).unwrap();
+        w.commit(&h(1, 1, 0));
+        assert_eq!(w.check(&h(1, 0, 101)), Err(Error::Replayed));
+        // Other senders are independent.
+        w.check(&h(2, 0, 0)).unwrap();
+    }
+
+    #[test]
+    fn peer_table_is_bounded() {
+        let mut w = ReplayWindow::new();
+        for s in 0..MAX_PEERS as u8 {
+            w.commit(&h(s + 1, 0, 0));
+        }
+        assert_eq!(w.check(&h(200, 0, 0)), Err(Error::TooManyPeers));
+        w.forget(3);
+        w.check(&h(200, 0, 0)).unwrap();
+    }
+}
