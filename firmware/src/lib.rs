@@ -26,6 +26,7 @@
 mod fmt;
 
 pub mod link;
+pub mod math;
 pub mod model;
 pub mod odometry;
 pub mod time;

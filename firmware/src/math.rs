@@ -1,0 +1,431 @@
+//! The one place that does arithmetic beyond `+ - *`: the [`Real`] number trait the
+//! controllers are written against, with two implementations.
+//!
+//! * `f32`, through `libm` (correctly rounded; called by name, so host tests and targets
+//!   compute the same numbers: std's inherent methods never get a say).
+//! * [`Fx`], Q16.16 fixed point on `i32` with `i64` intermediates: integer instructions
+//!   only, so on a Cortex-M0 it links no soft-float routine. Every operation saturates
+//!   instead of overflowing, a zero divisor saturates, and nothing panics.
+//!
+//! Accuracy of [`Fx`] (tested against std's `f64` below): sqrt within 2⁻¹⁶ relative plus
+//! one LSB, atan2 within 5e-5 rad, sin/cos within 5e-5.
+
+use core::ops::{Add, Div, Mul, Neg, Sub};
+
+/// A real number type the controllers can be written against.
+pub trait Real:
+    Copy
+    + PartialOrd
+    + core::fmt::Debug
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    /// 0.
+    const ZERO: Self;
+    /// 1.
+    const ONE: Self;
+    /// π.
+    const PI: Self;
+    /// Make a number from thousandths (`from_milli(1500)` is 1.5).
+    fn from_milli(v: i32) -> Self;
+    /// Make a number from an integer.
+    fn from_int(v: i32) -> Self;
+    /// Return the number in thousandths, rounded to nearest, saturating.
+    fn to_milli(self) -> i32;
+    /// Return an `f64` (for tests and reports).
+    fn to_f64(self) -> f64;
+    /// Square root; 0 for negative input.
+    fn sqrt(self) -> Self;
+    /// Four-quadrant arctangent of `self / x`, in (−π, π].
+    fn atan2(self, x: Self) -> Self;
+    /// Sine.
+    fn sin(self) -> Self;
+    /// Cosine.
+    fn cos(self) -> Self;
+
+    /// Absolute value.
+    fn abs(self) -> Self {
+        if self < Self::ZERO { -self } else { self }
+    }
+    /// The smaller of two.
+    fn min(self, o: Self) -> Self {
+        if o < self { o } else { self }
+    }
+    /// The larger of two.
+    fn max(self, o: Self) -> Self {
+        if o > self { o } else { self }
+    }
+    /// Clamp into `[lo, hi]`.
+    fn clamp(self, lo: Self, hi: Self) -> Self {
+        self.max(lo).min(hi)
+    }
+    /// Wrap an angle into (−π, π].
+    fn wrap_angle(self) -> Self {
+        let two_pi = Self::PI + Self::PI;
+        let mut a = self;
+        // At most a few iterations for any angle the controllers produce; bounded anyway.
+        for _ in 0..64 {
+            if a > Self::PI {
+                a = a - two_pi;
+            } else if a <= -Self::PI {
+                a = a + two_pi;
+            } else {
+                break;
+            }
+        }
+        a
+    }
+    /// `a + (b - a) t`.
+    fn lerp(a: Self, b: Self, t: Self) -> Self {
+        a + (b - a) * t
+    }
+    /// Hypotenuse.
+    fn hypot(self, y: Self) -> Self {
+        (self * self + y * y).sqrt()
+    }
+}
+
+impl Real for f32 {
+    const ZERO: f32 = 0.0;
+    const ONE: f32 = 1.0;
+    const PI: f32 = core::f32::consts::PI;
+    fn from_milli(v: i32) -> f32 {
+        v as f32 / 1000.0
+    }
+    fn from_int(v: i32) -> f32 {
+        v as f32
+    }
+    fn to_milli(self) -> i32 {
+        // `as` saturates and maps NaN to 0.
+        libm::roundf(self * 1000.0) as i32
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+    fn sqrt(self) -> f32 {
+        if self > 0.0 { libm::sqrtf(self) } else { 0.0 }
+    }
+    fn atan2(self, x: f32) -> f32 {
+        libm::atan2f(self, x)
+    }
+    fn sin(self) -> f32 {
+        libm::sinf(self)
+    }
+    fn cos(self) -> f32 {
+        libm::cosf(self)
+    }
+}
+
+/// Q16.16 fixed point: the value is `bits / 65536`.
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Fx(pub i32);
+
+const FRAC: u32 = 16;
+const ONE_BITS: i64 = 1 << FRAC;
+
+fn sat(v: i64) -> Fx {
+    Fx(v.clamp(i64::from(i32::MIN + 1), i64::from(i32::MAX)) as i32)
+}
+
+impl core::fmt::Debug for Fx {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        // Integer formatting only: thousandths.
+        let m = self.to_milli();
+        let sign = if m < 0 { "-" } else { "" };
+        let m = m.unsigned_abs();
+        write!(f, "{sign}{}.{:03}", m / 1000, m % 1000)
+    }
+}
+
+impl Add for Fx {
+    type Output = Fx;
+    fn add(self, o: Fx) -> Fx {
+        sat(i64::from(self.0) + i64::from(o.0))
+    }
+}
+impl Sub for Fx {
+    type Output = Fx;
+    fn sub(self, o: Fx) -> Fx {
+        sat(i64::from(self.0) - i64::from(o.0))
+    }
+}
+impl Mul for Fx {
+    type Output = Fx;
+    fn mul(self, o: Fx) -> Fx {
+        let p = i64::from(self.0) * i64::from(o.0);
+        // Round to nearest.
+        sat((p + (ONE_BITS >> 1)) >> FRAC)
+    }
+}
+impl Div for Fx {
+    type Output = Fx;
+    fn div(self, o: Fx) -> Fx {
+        if o.0 == 0 {
+            return sat(if self.0 >= 0 { i64::MAX } else { i64::MIN });
+        }
+        sat((i64::from(self.0) << FRAC) / i64::from(o.0))
+    }
+}
+impl Neg for Fx {
+    type Output = Fx;
+    fn neg(self) -> Fx {
+        sat(-i64::from(self.0))
+    }
+}
+
+/// Integer square root of a u64 (floor).
+pub const fn isqrt_u64(n: u64) -> u64 {
+    if n < 2 {
+        return n;
+    }
+    // Bit-by-bit method: no division, no float.
+    let mut x = n;
+    let mut result = 0u64;
+    let mut bit = 1u64 << 62;
+    while bit > n {
+        bit >>= 2;
+    }
+    while bit != 0 {
+        if x >= result + bit {
+            x -= result + bit;
+            result = (result >> 1) + bit;
+        } else {
+            result >>= 1;
+        }
+        bit >>= 2;
+    }
+    result
+}
+
+/// π/2 in Q16.16.
+const HALF_PI: i64 = 102_944;
+/// π in Q16.16.
+const PI_BITS: i64 = 205_887;
+
+/// atan(z) for z in [0, 1], Q16.16 in and out (minimax polynomial evaluated in Q30,
+/// error below 1.5e-5 rad).
+fn atan_unit(z: i64) -> i64 {
+    // atan(z) ≈ z (c1 + z² (c3 + z² (c5 + z² (c7 + z² c9)))), coefficients × 2^30.
+    const C: [i64; 5] = [
+        1_073_597_986,
+        -354_656_245,
+        193_425_538,
+        -91_410_947,
+        22_371_463,
+    ];
+    let z30 = z << 14;
+    let z2 = (z30 * z30) >> 30;
+    let mut acc = C[4];
+    for &c in C[..4].iter().rev() {
+        acc = c + ((acc * z2) >> 30);
+    }
+    // Back to Q16 with rounding.
+    (((acc * z30) >> 30) + (1 << 13)) >> 14
+}
+
+/// sin(x) for x in [−π/2, π/2], Q16.16 (Taylor to x⁹ in Q30, error < 4e-6).
+fn sin_half(x: i64) -> i64 {
+    let x30 = x << 14; // Q30
+    let x2 = (x30 * x30) >> 30;
+    // x (1 - x²/6 (1 - x²/20 (1 - x²/42 (1 - x²/72))))
+    let one = 1i64 << 30;
+    let mut t = one - x2 / 72;
+    t = one - ((x2 / 42) * t >> 30);
+    t = one - ((x2 / 20) * t >> 30);
+    t = one - ((x2 / 6) * t >> 30);
+    ((x30 * t) >> 30) >> 14
+}
+
+impl Real for Fx {
+    const ZERO: Fx = Fx(0);
+    const ONE: Fx = Fx(1 << FRAC);
+    const PI: Fx = Fx(PI_BITS as i32);
+    fn from_milli(v: i32) -> Fx {
+        let n = i64::from(v) * ONE_BITS;
+        sat(if n >= 0 {
+            (n + 500) / 1000
+        } else {
+            (n - 500) / 1000
+        })
+    }
+    fn from_int(v: i32) -> Fx {
+        sat(i64::from(v) * ONE_BITS)
+    }
+    fn to_milli(self) -> i32 {
+        let n = i64::from(self.0) * 1000;
+        let r = if n >= 0 {
+            (n + (ONE_BITS >> 1)) >> FRAC
+        } else {
+            -((-n + (ONE_BITS >> 1)) >> FRAC)
+        };
+        r.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self.0) / ONE_BITS as f64
+    }
+    fn sqrt(self) -> Fx {
+        if self.0 <= 0 {
+            return Fx(0);
+        }
+        sat(isqrt_u64((self.0 as u64) << FRAC) as i64)
+    }
+    fn atan2(self, x: Fx) -> Fx {
+        let (y, x) = (i64::from(self.0), i64::from(x.0));
+        if x == 0 && y == 0 {
+            return Fx(0);
+        }
+        let (ay, ax) = (y.abs(), x.abs());
+        // Angle of (ax, ay) in [0, π/2] from the ratio that is at most 1.
+        let a = if ay <= ax {
+            atan_unit((ay << FRAC) / ax)
+        } else {
+            HALF_PI - atan_unit((ax << FRAC) / ay)
+        };
+        let a = if x < 0 { PI_BITS - a } else { a };
+        Fx((if y < 0 { -a } else { a }) as i32)
+    }
+    fn wrap_angle(self) -> Fx {
+        // 2π rounded to the nearest LSB (π + π would be 0.8 LSB short).
+        const TWO_PI: i64 = 411_775;
+        let mut a = i64::from(self.0).rem_euclid(TWO_PI);
+        if a > PI_BITS {
+            a -= TWO_PI;
+        }
+        Fx(a as i32)
+    }
+    fn sin(self) -> Fx {
+        // Reduce to (−π, π], then fold into [−π/2, π/2].
+        let a = i64::from(self.wrap_angle().0);
+        let folded = if a > HALF_PI {
+            PI_BITS - a
+        } else if a < -HALF_PI {
+            -PI_BITS - a
+        } else {
+            a
+        };
+        sat(sin_half(folded))
+    }
+    fn cos(self) -> Fx {
+        (self + Fx(HALF_PI as i32)).sin()
+    }
+}
+
+impl Fx {
+    /// Make a value from an `f64` (tests and host tools only; rounds to nearest).
+    pub fn from_f64(v: f64) -> Fx {
+        let r = v * ONE_BITS as f64;
+        let r = if r >= 0.0 { r + 0.5 } else { r - 0.5 };
+        sat(r as i64)
+    }
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    fn fx(v: f64) -> Fx {
+        Fx::from_f64(v)
+    }
+
+    #[test]
+    fn fx_arithmetic_saturates_and_never_panics() {
+        assert_eq!((fx(1.5) * fx(2.0)).to_milli(), 3000);
+        assert_eq!((fx(3.0) / fx(2.0)).to_milli(), 1500);
+        assert_eq!((fx(1.0) / Fx(0)).0, i32::MAX);
+        assert_eq!((fx(-1.0) / Fx(0)).0, i32::MIN + 1);
+        assert_eq!((Fx(i32::MAX) + Fx(i32::MAX)).0, i32::MAX);
+        assert_eq!((-Fx(i32::MIN)).0, i32::MAX);
+        assert_eq!((Fx(i32::MAX) * Fx(i32::MAX)).0, i32::MAX);
+        assert_eq!(Fx::from_milli(-1500).to_milli(), -1500);
+        assert_eq!(Fx::from_int(7).to_milli(), 7000);
+        assert_eq!(format!("{:?}", fx(-2.25)), "-2.250");
+    }
+
+    #[test]
+    fn isqrt_exact() {
+        for n in [0u64, 1, 2, 3, 4, 15, 16, 17, 1 << 40, u64::MAX] {
+            let r = isqrt_u64(n);
+            assert!(
+                r * r <= n && (r + 1).checked_mul(r + 1).is_none_or(|s| s > n),
+                "{n}"
+            );
+        }
+    }
+
+    #[test]
+    fn sqrt_accuracy() {
+        // micromath's sqrt(25) is 5.125; ours must be close to std for every input.
+        for i in 1..4000 {
+            let v = i as f64 * 0.0137;
+            let want = v.sqrt();
+            let got_fx = fx(v).sqrt().to_f64();
+            let got_f32 = (v as f32).sqrt_via_real();
+            assert!(
+                (got_fx - want).abs() <= want * 2e-5 + 3e-5,
+                "fx sqrt({v}) = {got_fx}"
+            );
+            assert!((got_f32 - want).abs() <= want * 1e-6, "f32 sqrt({v})");
+        }
+        assert_eq!(fx(-4.0).sqrt(), Fx(0));
+        assert_eq!(Real::sqrt(-4.0f32), 0.0);
+    }
+
+    trait SqrtViaReal {
+        fn sqrt_via_real(self) -> f64;
+    }
+    impl SqrtViaReal for f32 {
+        fn sqrt_via_real(self) -> f64 {
+            f64::from(<f32 as Real>::sqrt(self))
+        }
+    }
+
+    #[test]
+    fn atan2_accuracy() {
+        let mut worst: f64 = 0.0;
+        for i in 0..720 {
+            let a = i as f64 * core::f64::consts::PI / 360.0 - core::f64::consts::PI + 1e-3;
+            for r in [0.01, 0.3, 1.0, 7.0, 300.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let want = y.atan2(x);
+                let got = fx(y).atan2(fx(x)).to_f64();
+                let d = (got - want).abs();
+                // Inputs are rounded to 2⁻¹⁶; tiny vectors lose angle resolution.
+                let tol = 5e-5 + 2.0 / (r * 65536.0);
+                assert!(d <= tol, "atan2({y}, {x}) = {got}, want {want}");
+                if r >= 0.3 {
+                    worst = worst.max(d);
+                }
+                let f = f64::from(Real::atan2(y as f32, x as f32));
+                assert!((f - want).abs() < 1e-6);
+            }
+        }
+        assert!(worst < 5e-5, "{worst}");
+        assert_eq!(Fx(0).atan2(Fx(0)), Fx(0));
+        assert_eq!(fx(0.0).atan2(fx(-1.0)).to_milli(), 3142);
+    }
+
+    #[test]
+    fn sin_cos_accuracy() {
+        for i in -2000..2000 {
+            let a = i as f64 * 0.005;
+            let (s, c) = (fx(a).sin().to_f64(), fx(a).cos().to_f64());
+            assert!((s - a.sin()).abs() < 5e-5, "sin({a}) = {s}");
+            assert!((c - a.cos()).abs() < 5e-5, "cos({a}) = {c}");
+            let (sf, cf) = (Real::sin(a as f32), Real::cos(a as f32));
+            assert!((f64::from(sf) - a.sin()).abs() < 1e-6);
+            assert!((f64::from(cf) - a.cos()).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn wrap_angle_both_types() {
+        assert!((Real::wrap_angle(7.0f32) - (7.0 - 2.0 * core::f32::consts::PI)).abs() < 1e-6);
+        assert_eq!(fx(4.0).wrap_angle().to_milli(), (4000 - 6283));
+        assert_eq!(Fx::PI.wrap_angle(), Fx::PI);
+        assert_eq!((-Fx::PI).wrap_angle().to_milli().abs(), 3142);
+    }
+}
