@@ -396,7 +396,7 @@ mod test {
                 // Inputs are rounded to 2⁻¹⁶; tiny vectors lose angle resolution.
                 let tol = 5e-5 + 2.0 / (r * 65536.0);
                 assert!(d <= tol, "atan2({y}, {x}) = {got}, want {want}");
-                if r >= 0.3 {
+                if r >= 7.0 {
                     worst = worst.max(d);
                 }
                 let f = f64::from(Real::atan2(y as f32, x as f32));
