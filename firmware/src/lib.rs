@@ -25,6 +25,7 @@
 #[macro_use]
 mod fmt;
 
+pub mod consensus;
 pub mod link;
 pub mod math;
 pub mod model;
