@@ -26,6 +26,7 @@
 mod fmt;
 
 pub mod consensus;
+pub mod control;
 pub mod link;
 pub mod math;
 pub mod model;
