@@ -83,7 +83,12 @@ pub struct PTerms<R> {
 /// `v = k_v Δr cos Δθ`, `ω = k_ω Δθ`, saturated to the limits. The forward speed is kept
 /// at or above zero: with the goal behind, the robot turns in place rather than reversing
 /// into what its front sonars cannot see.
-pub fn go_to_goal<R: Real>(pose: &Pose<R>, goal: &Point<R>, gains: &Gains<R>, lim: &Limits<R>) -> PTerms<R> {
+pub fn go_to_goal<R: Real>(
+    pose: &Pose<R>,
+    goal: &Point<R>,
+    gains: &Gains<R>,
+    lim: &Limits<R>,
+) -> PTerms<R> {
     let dx = goal.x_m - pose.x_m;
     let dy = goal.y_m - pose.y_m;
     let dist_m = dx.hypot(dy);
@@ -95,7 +100,13 @@ pub fn go_to_goal<R: Real>(pose: &Pose<R>, goal: &Point<R>, gains: &Gains<R>, li
         dist_m,
         goal_bearing_rad,
         heading_err_rad,
-        cmd: saturate(Twist { vel_m_s: v, rot_vel_rad_s: w }, lim),
+        cmd: saturate(
+            Twist {
+                vel_m_s: v,
+                rot_vel_rad_s: w,
+            },
+            lim,
+        ),
     }
 }
 
@@ -103,7 +114,9 @@ pub fn go_to_goal<R: Real>(pose: &Pose<R>, goal: &Point<R>, gains: &Gains<R>, li
 pub fn saturate<R: Real>(t: Twist<R>, lim: &Limits<R>) -> Twist<R> {
     Twist {
         vel_m_s: t.vel_m_s.clamp(R::ZERO, lim.vel_max_m_s),
-        rot_vel_rad_s: t.rot_vel_rad_s.clamp(-lim.rot_vel_max_rad_s, lim.rot_vel_max_rad_s),
+        rot_vel_rad_s: t
+            .rot_vel_rad_s
+            .clamp(-lim.rot_vel_max_rad_s, lim.rot_vel_max_rad_s),
     }
 }
 
@@ -117,7 +130,9 @@ pub struct RateLimiter<R> {
 impl<R: Real> RateLimiter<R> {
     /// Start from standstill.
     pub fn new() -> Self {
-        RateLimiter { last: Twist::zero() }
+        RateLimiter {
+            last: Twist::zero(),
+        }
     }
 
     /// Return the last output.
@@ -145,7 +160,10 @@ impl<R: Real> RateLimiter<R> {
         let w0 = self.last.rot_vel_rad_s;
         let dw = lim.rot_accel_rad_s2 * dt_s;
         let w = target.rot_vel_rad_s.clamp(w0 - dw, w0 + dw);
-        self.last = Twist { vel_m_s: v, rot_vel_rad_s: w };
+        self.last = Twist {
+            vel_m_s: v,
+            rot_vel_rad_s: w,
+        };
         self.last
     }
 }
@@ -246,21 +264,52 @@ mod test {
 
     #[test]
     fn p_law_matches_the_paper() {
-        let pose = Pose { x_m: 0.0, y_m: 0.0, th_rad: 0.0 };
+        let pose = Pose {
+            x_m: 0.0,
+            y_m: 0.0,
+            th_rad: 0.0,
+        };
         let gains = Gains { k_v: 0.5, k_w: 1.5 };
-        let big = Limits { vel_max_m_s: 10.0, rot_vel_max_rad_s: 10.0, ..lim() };
+        let big = Limits {
+            vel_max_m_s: 10.0,
+            rot_vel_max_rad_s: 10.0,
+            ..lim()
+        };
         let t = go_to_goal(&pose, &Point { x_m: 0.6, y_m: 0.3 }, &gains, &big);
         let dth = 0.3f32.atan2(0.6);
         assert!((t.dist_m - 0.6708).abs() < 1e-4);
         assert!((t.cmd.vel_m_s - 0.5 * 0.6708 * dth.cos()).abs() < 1e-4);
         assert!((t.cmd.rot_vel_rad_s - 1.5 * dth).abs() < 1e-5);
         // Angle wrapping: heading 170°, goal at −170° is a 20° left turn, not 340° right.
-        let pose = Pose { x_m: 0.0, y_m: 0.0, th_rad: 170f32.to_radians() };
-        let g = Point { x_m: -1.0, y_m: -(10f32.to_radians().tan()) };
+        let pose = Pose {
+            x_m: 0.0,
+            y_m: 0.0,
+            th_rad: 170f32.to_radians(),
+        };
+        let g = Point {
+            x_m: -1.0,
+            y_m: -(10f32.to_radians().tan()),
+        };
         let t = go_to_goal(&pose, &g, &gains, &big);
-        assert!((t.heading_err_rad - 20f32.to_radians()).abs() < 1e-4, "{}", t.heading_err_rad);
+        assert!(
+            (t.heading_err_rad - 20f32.to_radians()).abs() < 1e-4,
+            "{}",
+            t.heading_err_rad
+        );
         // Saturation and no reversing.
-        let t = go_to_goal(&Pose { x_m: 0.0, y_m: 0.0, th_rad: 0.0 }, &Point { x_m: -5.0, y_m: 0.1 }, &gains, &lim());
+        let t = go_to_goal(
+            &Pose {
+                x_m: 0.0,
+                y_m: 0.0,
+                th_rad: 0.0,
+            },
+            &Point {
+                x_m: -5.0,
+                y_m: 0.1,
+            },
+            &gains,
+            &lim(),
+        );
         assert_eq!(t.cmd.vel_m_s, 0.0);
         assert!(t.cmd.rot_vel_rad_s <= 1.0);
     }
@@ -268,14 +317,24 @@ mod test {
     #[test]
     fn rate_limiter_follows_the_ramps() {
         let mut r = RateLimiter::new();
-        let target = Twist { vel_m_s: 0.4, rot_vel_rad_s: 1.0 };
+        let target = Twist {
+            vel_m_s: 0.4,
+            rot_vel_rad_s: 1.0,
+        };
         let a = r.step(target, 0.1, &lim());
         assert!((a.vel_m_s - 0.03).abs() < 1e-6 && (a.rot_vel_rad_s - 0.17).abs() < 1e-6);
         for _ in 0..30 {
             r.step(target, 0.1, &lim());
         }
         assert_eq!(r.last(), target);
-        let b = r.step(Twist { vel_m_s: 0.1, rot_vel_rad_s: 1.0 }, 0.1, &lim());
+        let b = r.step(
+            Twist {
+                vel_m_s: 0.1,
+                rot_vel_rad_s: 1.0,
+            },
+            0.1,
+            &lim(),
+        );
         assert!((b.vel_m_s - 0.34).abs() < 1e-6);
         assert_eq!(r.step(Twist::zero(), 0.1, &lim()).vel_m_s, 0.0);
     }
@@ -294,8 +353,15 @@ mod test {
     #[test]
     fn hand_point_is_a_single_integrator() {
         let l = 0.1f32;
-        let mut pose = Pose { x_m: 1.0, y_m: 5.0, th_rad: 0.0 };
-        let u = Point { x_m: -0.05, y_m: 0.08 };
+        let mut pose = Pose {
+            x_m: 1.0,
+            y_m: 5.0,
+            th_rad: 0.0,
+        };
+        let u = Point {
+            x_m: -0.05,
+            y_m: 0.08,
+        };
         let h0 = hand_point(&pose, l);
         let dt = 0.001;
         for _ in 0..2000 {
@@ -311,8 +377,14 @@ mod test {
 
     #[test]
     fn fixed_point_p_law_agrees_with_float() {
-        let gf = Gains { k_v: 0.5f32, k_w: 1.5 };
-        let gx = Gains { k_v: Fx::from_milli(500), k_w: Fx::from_milli(1500) };
+        let gf = Gains {
+            k_v: 0.5f32,
+            k_w: 1.5,
+        };
+        let gx = Gains {
+            k_v: Fx::from_milli(500),
+            k_w: Fx::from_milli(1500),
+        };
         let lf = lim();
         let lx = Limits {
             vel_max_m_s: Fx::from_milli(400),
@@ -326,13 +398,32 @@ mod test {
             let (px, py, th) = (a.cos() * 2.0, a.sin() * 1.3, a * 3.1);
             let (gx_, gy_) = (0.5 - a.sin(), 1.9 + a.cos() * 0.2);
             let f = go_to_goal(
-                &Pose { x_m: px as f32, y_m: py as f32, th_rad: th as f32 },
-                &Point { x_m: gx_ as f32, y_m: gy_ as f32 },
+                &Pose {
+                    x_m: px as f32,
+                    y_m: py as f32,
+                    th_rad: th as f32,
+                },
+                &Point {
+                    x_m: gx_ as f32,
+                    y_m: gy_ as f32,
+                },
                 &gf,
                 &lf,
             );
             let q = |v: f64| Fx::from_f64(v);
-            let x = go_to_goal(&Pose { x_m: q(px), y_m: q(py), th_rad: q(th) }, &Point { x_m: q(gx_), y_m: q(gy_) }, &gx, &lx);
+            let x = go_to_goal(
+                &Pose {
+                    x_m: q(px),
+                    y_m: q(py),
+                    th_rad: q(th),
+                },
+                &Point {
+                    x_m: q(gx_),
+                    y_m: q(gy_),
+                },
+                &gx,
+                &lx,
+            );
             let dv = (f64::from(f.cmd.vel_m_s) - x.cmd.vel_m_s.to_f64()).abs();
             let dw = (f64::from(f.cmd.rot_vel_rad_s) - x.cmd.rot_vel_rad_s.to_f64()).abs();
             assert!(dv < 0.002, "v differs by {dv} m/s");

@@ -25,6 +25,7 @@
 #[macro_use]
 mod fmt;
 
+pub mod avoid;
 pub mod consensus;
 pub mod control;
 pub mod link;

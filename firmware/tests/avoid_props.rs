@@ -1,0 +1,281 @@
+//! Properties of the fuzzy avoidance: limits, the crisp table, monotonicity, mirror
+//! symmetry, the stop region, stopping margins, and fixed point agreeing with float.
+#![allow(missing_docs)]
+
+use firmware::avoid::{AvoidConfig, AvoidInput, Avoider, Side};
+use firmware::control::{Gains, Limits, Point, Pose};
+use firmware::math::{Fx, Real};
+use firmware::model::{P3AT_SH, P3DX_SH, RobotModel};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
+
+fn cfg() -> Config {
+    Config {
+        cases: 400,
+        rng_seed: RngSeed::Fixed(0xA701D),
+        failure_persistence: None,
+        ..Config::default()
+    }
+}
+
+fn lim<R: Real>() -> Limits<R> {
+    Limits {
+        vel_max_m_s: R::from_milli(400),
+        rot_vel_max_rad_s: R::from_milli(1000),
+        accel_m_s2: R::from_milli(300),
+        decel_m_s2: R::from_milli(600),
+        rot_accel_rad_s2: R::from_milli(1700),
+    }
+}
+
+fn gains<R: Real>() -> Gains<R> {
+    Gains {
+        k_v: R::from_milli(500),
+        k_w: R::from_milli(1500),
+    }
+}
+
+fn avoider<R: Real>(model: &RobotModel, n: u8) -> Avoider<R> {
+    Avoider::new(model, AvoidConfig::paper(n), gains(), lim())
+}
+
+/// Inputs as plain numbers, converted to either type.
+#[derive(Debug, Clone)]
+struct Scene {
+    x: f64,
+    y: f64,
+    th: f64,
+    gx: f64,
+    gy: f64,
+    vel: f64,
+    driven: f64,
+    ranges: [Option<f64>; 16],
+}
+
+impl Scene {
+    fn input<R: Real>(&self, q: impl Fn(f64) -> R) -> AvoidInput<R> {
+        AvoidInput {
+            pose: Pose {
+                x_m: q(self.x),
+                y_m: q(self.y),
+                th_rad: q(self.th),
+            },
+            goal: Point {
+                x_m: q(self.gx),
+                y_m: q(self.gy),
+            },
+            vel_m_s: q(self.vel),
+            range_m: self.ranges.map(|r| r.map(&q)),
+            driven_m: q(self.driven),
+        }
+    }
+    fn f32(&self) -> AvoidInput<f32> {
+        self.input(|v| v as f32)
+    }
+    fn fx(&self) -> AvoidInput<Fx> {
+        self.input(Fx::from_f64)
+    }
+    /// The mirror image about the robot's x axis (with the robot at the origin).
+    fn mirrored(&self) -> Scene {
+        const M: [usize; 16] = [7, 6, 5, 4, 3, 2, 1, 0, 15, 14, 13, 12, 11, 10, 9, 8];
+        let mut s = self.clone();
+        s.y = -self.y;
+        s.th = -self.th;
+        s.gy = -self.gy;
+        s.ranges = core::array::from_fn(|i| self.ranges[M[i]]);
+        s
+    }
+}
+
+fn arb_range() -> impl Strategy<Value = Option<f64>> {
+    prop_oneof![
+        1 => Just(None),
+        1 => Just(Some(5.0)),
+        6 => (0.05f64..4.0).prop_map(Some),
+    ]
+}
+
+fn arb_scene() -> impl Strategy<Value = Scene> {
+    (
+        (-1.0f64..1.0, -1.0f64..1.0, -3.1f64..3.1),
+        (-4.0f64..4.0, -4.0f64..4.0),
+        (0.0f64..0.4, 0.0f64..2.0),
+        prop::array::uniform16(arb_range()),
+    )
+        .prop_map(|((x, y, th), (gx, gy), (vel, driven), ranges)| Scene {
+            x,
+            y,
+            th,
+            gx,
+            gy,
+            vel,
+            driven,
+            ranges,
+        })
+}
+
+/// A scene at the origin facing +x with the goal straight ahead at 3 m and one echo.
+fn ahead(disc: usize, range: f64) -> Scene {
+    let mut ranges = [Some(5.0); 16];
+    ranges[disc] = Some(range);
+    Scene {
+        x: 0.0,
+        y: 0.0,
+        th: 0.0,
+        gx: 3.0,
+        gy: 0.0,
+        vel: 0.3,
+        driven: 1.0,
+        ranges,
+    }
+}
+
+proptest! {
+    #![proptest_config(cfg())]
+
+    #[test]
+    fn commands_within_limits(s in arb_scene(), n in 1u8..4, at in any::<bool>()) {
+        let model = if at { &P3AT_SH } else { &P3DX_SH };
+        let out = avoider::<f32>(model, n).step(&s.f32());
+        prop_assert!(out.cmd.vel_m_s >= 0.0 && out.cmd.vel_m_s <= 0.4 + 1e-6, "{:?}", out.cmd);
+        prop_assert!(out.cmd.rot_vel_rad_s.abs() <= 1.0 + 1e-6);
+        prop_assert!((out.rules.iter().sum::<f32>() - 1.0).abs() < 1e-4, "rules {:?}", out.rules);
+        let x = avoider::<Fx>(model, n).step(&s.fx());
+        prop_assert!(x.cmd.vel_m_s >= Fx(0) && x.cmd.vel_m_s <= Fx::from_milli(400));
+        prop_assert!(x.cmd.rot_vel_rad_s.abs() <= Fx::from_milli(1000));
+    }
+
+    /// Goal straight ahead, one obstacle in the front corridor: the nearer it is, the
+    /// lower the speed and the harder the turn.
+    #[test]
+    fn nearer_obstacles_never_give_more_speed_or_less_turn(
+        disc in prop::sample::select(vec![2usize, 3, 4, 5]),
+        far in 0.2f64..3.0,
+        closer in 0.01f64..1.0,
+    ) {
+        let near = (far - closer).max(0.05);
+        let a = avoider::<f32>(&P3DX_SH, 1).step(&ahead(disc, far).f32());
+        let b = avoider::<f32>(&P3DX_SH, 1).step(&ahead(disc, near).f32());
+        prop_assert!(b.cmd.vel_m_s <= a.cmd.vel_m_s + 1e-6, "far {far} {:?} near {near} {:?}", a.cmd, b.cmd);
+        prop_assert!(b.cmd.rot_vel_rad_s.abs() + 1e-6 >= a.cmd.rot_vel_rad_s.abs(), "far {:?} near {:?}", a, b);
+    }
+
+    /// Mirror the scene: the same speed and the opposite turn, unless the scene is a tie
+    /// that the keep-right rule broke (both choose Right).
+    #[test]
+    fn mirror_symmetry(s in arb_scene()) {
+        let s = Scene { x: 0.0, y: 0.0, th: 0.0, ..s };
+        let a = avoider::<f32>(&P3DX_SH, 2).step(&s.f32());
+        let b = avoider::<f32>(&P3DX_SH, 2).step(&s.mirrored().f32());
+        let tie_break = a.side == Some(Side::Right) && b.side == Some(Side::Right);
+        // P control at exactly ±π has no mirror (wrap_angle picks +π).
+        let at_pi = (a.p.heading_err_rad.abs() - core::f32::consts::PI).abs() < 1e-3;
+        if !tie_break && !at_pi {
+            prop_assert!((a.cmd.vel_m_s - b.cmd.vel_m_s).abs() < 1e-4, "{:?} {:?}", a, b);
+            prop_assert!((a.cmd.rot_vel_rad_s + b.cmd.rot_vel_rad_s).abs() < 1e-4, "{:?} {:?}", a, b);
+        }
+    }
+
+    /// An echo inside the stop region (within the standstill margin ahead of the body, in
+    /// the corridor) gives zero forward speed, whatever else the scene holds.
+    #[test]
+    fn stop_region_gives_zero_speed(s in arb_scene(), disc in prop::sample::select(vec![3usize, 4]), r in 0.0f64..0.2) {
+        let mut s = s;
+        // Disc 3/4 sit 166 mm ahead of the centre; the body front is 250 mm: an echo at
+        // range r is r − 0.084 m ahead of the body, inside the 0.15 m margin.
+        s.ranges[disc] = Some(r);
+        let out = avoider::<f32>(&P3DX_SH, 1).step(&s.f32());
+        prop_assert_eq!(out.cmd.vel_m_s, 0.0);
+        let x = avoider::<Fx>(&P3DX_SH, 1).step(&s.fx());
+        prop_assert_eq!(x.cmd.vel_m_s, Fx(0));
+    }
+
+    /// An obstacle first seen at the region's edge leaves room to stop: the stopping
+    /// distance (latency, braking, closing robots) fits inside the region's full-depth
+    /// boundary, and the governor's speed can always stop within the clearance.
+    #[test]
+    fn stopping_margin(v in 0.0f64..0.4, clear in 0.0f64..3.0) {
+        let a = avoider::<f32>(&P3DX_SH, 1);
+        let c = a.config();
+        let (t, b, k) = (f64::from(c.latency_s), f64::from(c.brake_m_s2), f64::from(c.closing_factor));
+        let stop = k * (v * t + v * v / (2.0 * b));
+        let inner = f64::from(a.front_inner_m(v as f32));
+        prop_assert!(inner >= stop + f64::from(c.front_margin_m) - 1e-5);
+        let g = f64::from(a.governor_m_s(clear as f32));
+        prop_assert!(k * (g * t + g * g / (2.0 * b)) <= (clear - f64::from(c.front_margin_m)).max(0.0) + 1e-4);
+    }
+
+    #[test]
+    fn fixed_point_agrees_with_float(s in arb_scene(), n in 1u8..4, at in any::<bool>()) {
+        let model = if at { &P3AT_SH } else { &P3DX_SH };
+        let f = avoider::<f32>(model, n).step(&s.f32());
+        let x = avoider::<Fx>(model, n).step(&s.fx());
+        // Discrete decisions (side, tie) must agree for the outputs to; report otherwise.
+        prop_assert_eq!(f.side, x.side);
+        let dv = (f64::from(f.cmd.vel_m_s) - x.cmd.vel_m_s.to_f64()).abs();
+        let dw = (f64::from(f.cmd.rot_vel_rad_s) - x.cmd.rot_vel_rad_s.to_f64()).abs();
+        prop_assert!(dv <= 0.002, "v: {} vs {:?}", f.cmd.vel_m_s, x.cmd.vel_m_s);
+        prop_assert!(dw <= 0.2f64.to_radians(), "w: {} vs {:?}", f.cmd.rot_vel_rad_s, x.cmd.rot_vel_rad_s);
+    }
+}
+
+#[test]
+fn crisp_table_where_memberships_are_full() {
+    let mut a = avoider::<f32>(&P3DX_SH, 2);
+    // Nothing around, goal ahead: rule 1 (FOx & TPo), pure P control.
+    let free = ahead(3, 5.0);
+    let out = a.step(&free.f32());
+    assert_eq!(out.rules[0], 1.0);
+    assert_eq!(out.cmd, out.p.cmd);
+    // A wall dead ahead at 0.5 m, sides free, goal behind it: rule 7, the robot's speed
+    // offset (0.015 m/s × 2) capped by the governor, and a NewWay turn.
+    let mut wall = ahead(3, 0.5);
+    wall.ranges[4] = Some(0.5);
+    let out = avoider::<f32>(&P3DX_SH, 2).step(&wall.f32());
+    assert_eq!(out.mu.front, 1.0);
+    assert_eq!(out.mu.goal_visible, 0.0);
+    assert_eq!(out.rules[6], 1.0, "{:?}", out);
+    assert!(out.cmd.vel_m_s <= 0.030 + 1e-6);
+    assert!(out.cmd.rot_vel_rad_s.abs() > 0.3, "{:?}", out);
+    // Exactly symmetric: keep right (a negative turn).
+    assert_eq!(out.side, Some(Side::Right));
+    assert!(out.cmd.rot_vel_rad_s < 0.0);
+    // A U-shape: front, left and right all blocked: rule 5, turn in place.
+    let mut u = wall.clone();
+    for i in [0, 1, 6, 7, 14, 15, 8, 9] {
+        u.ranges[i] = Some(0.15);
+    }
+    let out = avoider::<f32>(&P3DX_SH, 2).step(&u.f32());
+    assert_eq!(out.rules[4], 1.0, "{:?}", out);
+    assert_eq!(out.cmd.vel_m_s, 0.0);
+    assert_eq!(out.cmd.rot_vel_rad_s.abs(), 1.0);
+    // Start, goal to the left, left side blocked, front free: rule 6, the long way round.
+    let mut s = ahead(3, 5.0);
+    s.gx = 0.0;
+    s.gy = 3.0;
+    s.driven = 0.0;
+    s.ranges[0] = Some(0.1);
+    s.ranges[15] = Some(0.1);
+    let out = avoider::<f32>(&P3DX_SH, 2).step(&s.f32());
+    assert_eq!(out.rules[5], 1.0, "{:?}", out);
+    assert!(
+        out.cmd.rot_vel_rad_s < 0.0,
+        "turns right to reach a goal on the left"
+    );
+    // Not the start any more: rule 3 (go straight) or 4.
+    s.driven = 1.0;
+    let out = avoider::<f32>(&P3DX_SH, 2).step(&s.f32());
+    assert!(out.rules[2] + out.rules[3] > 0.999, "{:?}", out);
+}
+
+#[test]
+fn held_side_stops_dithering() {
+    // An obstacle slightly right, then slightly left of the axis: the side chosen first
+    // is kept while the avoidance lasts.
+    let mut a = avoider::<f32>(&P3DX_SH, 1);
+    let first = a.step(&ahead(4, 0.8).f32());
+    let second = a.step(&ahead(3, 0.8).f32());
+    assert_eq!(first.side, second.side);
+    let fresh = avoider::<f32>(&P3DX_SH, 1).step(&ahead(3, 0.8).f32());
+    assert_ne!(fresh.side, first.side);
+}
