@@ -31,6 +31,7 @@ pub mod control;
 pub mod link;
 pub mod math;
 pub mod model;
+pub mod node;
 pub mod odometry;
 pub mod time;
 pub mod wire;

@@ -1,0 +1,649 @@
+//! The Node: one robot's whole brain, and the only thing a board binary or host-sim
+//! calls. ARIA bytes, protocol frames and the time go in; ARIA bytes and protocol frames
+//! come out. Nothing else is shared with the outside.
+//!
+//! Phases: **connecting** (the ARIA link is not ready) → **agreeing** (the distributed
+//! consensus on goals runs, over the radio) → **driving** / **avoiding** (P control plus
+//! fuzzy avoidance, once per SIP) → **arrived** (holding, with hysteresis) — or
+//! **stopped** (a fleet-wide stop) and **fault**: no SIP for [`NodeConfig::sip_max_age`],
+//! no sonar reading for [`NodeConfig::sonar_max_age`], a stall, or an implausible jump in
+//! the pose; the Node commands a stop at once (the same call that notices it) and
+//! resumes when the inputs are sane again.
+//!
+//! In hand mode ([`Mode::Hand`]) the robots run the paper's online hand-position
+//! consensus (eq. 1 on hand points, eq. 5 to wheel commands) from neighbour-state
+//! messages instead of driving to agreed goals.
+
+use heapless::Deque;
+use protocol::{
+    Endpoint, FleetCommand, Key, MAX_ROBOTS, Message, Mission, NeighbourState,
+    OPERATOR_ID, Phase, PointMm, PointUm,
+};
+
+use crate::avoid::{AvoidConfig, AvoidInput, AvoidOutput, Avoider};
+use crate::consensus::{Agreement, ConsensusError, DEFAULT_ROUNDS, Graph};
+use crate::control::{
+    Arrival, Gains, Limits, Point, Pose, RateLimiter, Twist, hand_input_transform, hand_point,
+    saturate_hand,
+};
+use crate::link::{Link, LinkConfig, Motion};
+use crate::math::Real;
+use crate::model::RobotModel;
+use crate::time::{Duration, Instant};
+
+/// How the robot picks where to go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Agree on goals (eq. 2), then drive there with P control and avoidance.
+    Goal,
+    /// Online hand-position consensus (eq. 1 on hand points, eq. 5).
+    Hand,
+}
+
+/// A pose in the world frame, integer units.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WorldPose {
+    /// mm.
+    pub x_mm: i32,
+    /// mm.
+    pub y_mm: i32,
+    /// mrad, counter-clockwise from +x.
+    pub th_mrad: i32,
+}
+
+/// Everything a Node needs to know at boot. The mission can also arrive by radio.
+#[derive(Debug, Clone)]
+pub struct NodeConfig {
+    /// This robot's id (1..=255), its sender id on the radio.
+    pub id: u8,
+    /// The robot's pose in the world frame when it connects (its odometry origin).
+    pub start: WorldPose,
+    /// The formation and graph; `None` until an operator sends one (or with `goal`).
+    pub mission: Option<Mission>,
+    /// A goal given directly, skipping the agreement.
+    pub goal: Option<PointMm>,
+    /// Goal or hand mode.
+    pub mode: Mode,
+    /// Fleet key for the radio.
+    pub key: Key,
+    /// Boot epoch for the radio's sequence numbers (a boot counter).
+    pub epoch: u16,
+    /// The ARIA link's timing.
+    pub link: LinkConfig,
+    /// Rounds of the distributed agreement.
+    pub rounds: u32,
+    /// Operating speed limit, mm/s (also capped by the robot's own).
+    pub vel_max_mm_s: u16,
+    /// Operating turn-rate limit, mrad/s.
+    pub rot_vel_max_mrad_s: u16,
+    /// k_v × 1000 (when the mission gives none).
+    pub k_v_milli: u16,
+    /// k_ω × 1000 (when the mission gives none).
+    pub k_w_milli: u16,
+    /// Hand-mode consensus gain × 1000 (u = −k Σ a_ij (h_i − h_j − Δ_ij)).
+    pub k_hand_milli: u16,
+    /// Arrival tolerance, mm, and the distance that cancels arrival.
+    pub arrive_mm: (u16, u16),
+    /// A SIP older than this is stale: fault and stop.
+    pub sip_max_age: Duration,
+    /// A sonar reading older than this is ignored; no reading at all this long is a fault.
+    pub sonar_max_age: Duration,
+    /// A neighbour state older than this is ignored (hand mode stops without it).
+    pub neighbour_max_age: Duration,
+    /// Broadcast our neighbour state this often.
+    pub state_period: Duration,
+}
+
+impl NodeConfig {
+    /// Defaults for robot `id` starting at `start`.
+    pub fn new(id: u8, start: WorldPose, key: Key) -> Self {
+        NodeConfig {
+            id,
+            start,
+            mission: None,
+            goal: None,
+            mode: Mode::Goal,
+            key,
+            epoch: 0,
+            link: LinkConfig::default(),
+            rounds: DEFAULT_ROUNDS,
+            vel_max_mm_s: 400,
+            rot_vel_max_mrad_s: 1000,
+            k_v_milli: 500,
+            k_w_milli: 1500,
+            k_hand_milli: 300,
+            arrive_mm: (40, 90),
+            sip_max_age: Duration::from_millis(350),
+            sonar_max_age: Duration::from_millis(1000),
+            neighbour_max_age: Duration::from_millis(500),
+            state_period: Duration::from_millis(100),
+        }
+    }
+}
+
+/// Why the node is in [`Phase::Fault`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Fault {
+    /// No SIP for longer than the SIP age limit.
+    StaleSip,
+    /// No sonar reading for longer than the sonar age limit.
+    StaleSonar,
+    /// The controller reports a wheel stall (blocked by something).
+    Stall,
+    /// The pose jumped further than the robot can move between two SIPs.
+    PoseJump,
+    /// Hand mode without a fresh state from every in-neighbour.
+    StaleNeighbour,
+    /// The mission's graph cannot reach consensus.
+    BadMission(ConsensusError),
+}
+
+/// Counters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct NodeStats {
+    /// Control ticks run (one per SIP).
+    pub ticks: u32,
+    /// Radio frames accepted.
+    pub frames_in: u32,
+    /// Radio frames refused (integrity, tag, replay, ...).
+    pub frames_refused: u32,
+    /// Radio frames sent.
+    pub frames_out: u32,
+    /// Faults entered.
+    pub faults: u32,
+}
+
+/// One robot's brain. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Node<R: Real> {
+    cfg: NodeConfig,
+    link: Link,
+    radio: Endpoint,
+    model: &'static RobotModel,
+    mission: Option<Mission>,
+    agreement: Option<Agreement>,
+    goal: Option<PointMm>,
+    avoider: Avoider<R>,
+    limiter: RateLimiter<R>,
+    arrival: Arrival<R>,
+    phase: Phase,
+    fault: Option<Fault>,
+    stopped: bool,
+    start_cos: R,
+    start_sin: R,
+    pose: Option<Pose<R>>,
+    driven_m: R,
+    last_sip: Option<Instant>,
+    last_tick: Option<Instant>,
+    neighbours: [Option<(NeighbourState, Instant)>; MAX_ROBOTS],
+    next_state: Instant,
+    outbox: Deque<Message, 8>,
+    last_output: Option<AvoidOutput<R>>,
+    last_cmd: Twist<R>,
+    stats: NodeStats,
+    started: bool,
+}
+
+fn mm_to_m<R: Real>(mm: i32) -> R {
+    R::from_milli(mm)
+}
+
+impl<R: Real> Node<R> {
+    /// Make a node. It starts connecting on the first call that gives it the time.
+    pub fn new(cfg: NodeConfig) -> Self {
+        let model = cfg.link.fallback_model;
+        let th0: R = R::from_milli(cfg.start.th_mrad);
+        let radio = Endpoint::new(cfg.key.clone(), cfg.id, cfg.epoch);
+        let lim = Self::limits_for(&cfg, model);
+        let gains = Gains {
+            k_v: R::from_milli(i32::from(cfg.k_v_milli)),
+            k_w: R::from_milli(i32::from(cfg.k_w_milli)),
+        };
+        let avoider = Avoider::new(model, AvoidConfig::paper(cfg.id), gains, lim);
+        let (tin, tout) = cfg.arrive_mm;
+        Node {
+            link: Link::new(cfg.link),
+            radio,
+            model,
+            mission: cfg.mission,
+            agreement: None,
+            goal: cfg.goal,
+            avoider,
+            limiter: RateLimiter::new(),
+            arrival: Arrival::new(mm_to_m(i32::from(tin)), mm_to_m(i32::from(tout))),
+            phase: Phase::Connecting,
+            fault: None,
+            stopped: false,
+            start_cos: th0.cos(),
+            start_sin: th0.sin(),
+            pose: None,
+            driven_m: R::ZERO,
+            last_sip: None,
+            last_tick: None,
+            neighbours: [None; MAX_ROBOTS],
+            next_state: Instant::ZERO,
+            outbox: Deque::new(),
+            last_output: None,
+            last_cmd: Twist::zero(),
+            stats: NodeStats::default(),
+            started: false,
+            cfg,
+        }
+    }
+
+    fn limits_for(cfg: &NodeConfig, model: &RobotModel) -> Limits<R> {
+        let l = model.limits;
+        let v = cfg.vel_max_mm_s.min(l.trans_vel_max_mm_s);
+        // deg/s → mrad/s: × 17.453.
+        let w_model = (u32::from(l.rot_vel_max_deg_s) * 17_453 / 1000) as i32;
+        let w = i32::from(cfg.rot_vel_max_mrad_s).min(w_model);
+        let rot_acc = (u32::from(l.rot_accel_deg_s2) * 17_453 / 1000) as i32;
+        Limits {
+            vel_max_m_s: R::from_milli(i32::from(v)),
+            rot_vel_max_rad_s: R::from_milli(w),
+            accel_m_s2: R::from_milli(i32::from(l.trans_accel_mm_s2)),
+            decel_m_s2: R::from_milli(i32::from(l.trans_decel_mm_s2)),
+            rot_accel_rad_s2: R::from_milli(rot_acc),
+        }
+    }
+
+    /// Return the phase.
+    pub const fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Return the fault, if in [`Phase::Fault`].
+    pub const fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// Return the goal, once known.
+    pub const fn goal(&self) -> Option<PointMm> {
+        self.goal
+    }
+
+    /// Return the ARIA link (robot state, link counters).
+    pub const fn link(&self) -> &Link {
+        &self.link
+    }
+
+    /// Return the world pose, once a SIP has arrived.
+    pub fn pose(&self) -> Option<WorldPose> {
+        self.pose.map(|p| WorldPose {
+            x_mm: p.x_m.to_milli(),
+            y_mm: p.y_m.to_milli(),
+            th_mrad: p.th_rad.to_milli(),
+        })
+    }
+
+    /// Return the consensus agreement, while one runs.
+    pub const fn agreement(&self) -> Option<&Agreement> {
+        self.agreement.as_ref()
+    }
+
+    /// Return the last avoidance step's breakdown.
+    pub const fn last_output(&self) -> Option<&AvoidOutput<R>> {
+        self.last_output.as_ref()
+    }
+
+    /// Return the last command sent to the link.
+    pub const fn last_command(&self) -> Twist<R> {
+        self.last_cmd
+    }
+
+    /// Return the counters.
+    pub const fn stats(&self) -> NodeStats {
+        self.stats
+    }
+
+    /// Feed bytes received from the Pioneer.
+    pub fn handle_aria(&mut self, now: Instant, bytes: &[u8]) {
+        self.ensure_started(now);
+        self.link.receive(now, bytes);
+        self.poll(now);
+    }
+
+    /// Feed one radio frame (a datagram, or a frame decoded from the byte stream).
+    pub fn handle_radio(&mut self, now: Instant, frame: &[u8]) {
+        self.ensure_started(now);
+        let Ok((header, msg)) = self.radio.open(frame) else {
+            self.stats.frames_refused = self.stats.frames_refused.wrapping_add(1);
+            return;
+        };
+        self.stats.frames_in = self.stats.frames_in.wrapping_add(1);
+        let slot = self.mission.as_ref().and_then(|m| m.slot_of(header.sender));
+        match msg {
+            Message::NeighbourState(s) => {
+                if let Some(j) = slot {
+                    self.neighbours[j] = Some((s, now));
+                }
+            }
+            Message::ConsensusGoal(g) => {
+                if let (Some(j), Some(a)) = (slot, self.agreement.as_mut()) {
+                    a.on_message(j, &g);
+                }
+            }
+            Message::Mission(m) if header.sender == OPERATOR_ID => {
+                let newer = self.mission.is_none_or(|old| m.revision > old.revision);
+                if newer && m.slot_of(self.cfg.id).is_some() {
+                    self.mission = Some(m);
+                    self.agreement = None;
+                    self.goal = None;
+                    self.arrival = Arrival::new(self.arrival.tol_in_m, self.arrival.tol_out_m);
+                    self.avoider.reset();
+                    self.start_agreement(now);
+                }
+            }
+            Message::FleetCommand(FleetCommand::StopAll) if header.sender == OPERATOR_ID => {
+                self.stopped = true;
+                self.link.emergency_stop(now);
+                self.last_cmd = Twist::zero();
+                self.limiter.reset(Twist::zero());
+                self.phase = Phase::Stopped;
+            }
+            Message::FleetCommand(FleetCommand::Start { .. }) if header.sender == OPERATOR_ID => {
+                self.stopped = false;
+            }
+            _ => {}
+        }
+        self.poll(now);
+    }
+
+    /// Write the ARIA bytes to send now; return how many.
+    pub fn poll_aria(&mut self, now: Instant, out: &mut [u8]) -> usize {
+        self.ensure_started(now);
+        self.poll(now);
+        self.link.poll_transmit(now, out)
+    }
+
+    /// Write the next radio frame to send now, if any; return its length.
+    pub fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize> {
+        self.ensure_started(now);
+        self.poll(now);
+        if let Some(a) = self.agreement.as_mut()
+            && !self.outbox.is_full()
+            && let Some(g) = a.poll_message(now)
+        {
+            let _ = self.outbox.push_back(Message::ConsensusGoal(g));
+        }
+        if now >= self.next_state && !self.outbox.is_full() {
+            self.next_state = now + self.cfg.state_period;
+            let _ = self.outbox.push_back(Message::NeighbourState(self.state_message(now)));
+        }
+        let msg = self.outbox.pop_front()?;
+        match self.radio.seal(&msg, out) {
+            Ok(n) => {
+                self.stats.frames_out = self.stats.frames_out.wrapping_add(1);
+                Some(n)
+            }
+            Err(_) => None,
+        }
+    }
+
+    /// Return when the node next needs a call, at the latest.
+    pub fn poll_at(&self) -> Instant {
+        let mut t = self.next_state;
+        if let Some(l) = self.link.poll_at() {
+            t = t.min(l);
+        }
+        if let Some(a) = &self.agreement {
+            t = t.min(a.poll_at());
+        }
+        if let Some(s) = self.last_sip {
+            t = t.min(s + self.cfg.sip_max_age + Duration::from_millis(1));
+        }
+        t
+    }
+
+    fn ensure_started(&mut self, now: Instant) {
+        if !self.started {
+            self.started = true;
+            self.next_state = now;
+            self.link.connect(now);
+            self.start_agreement(now);
+        }
+    }
+
+    fn start_agreement(&mut self, now: Instant) {
+        if self.goal.is_some() || self.cfg.mode == Mode::Hand {
+            return;
+        }
+        let Some(m) = self.mission else { return };
+        // x(0): the position at the start of the agreement, world frame.
+        let start = match self.pose {
+            Some(p) => PointUm {
+                x_um: p.x_m.to_milli().saturating_mul(1000),
+                y_um: p.y_m.to_milli().saturating_mul(1000),
+            },
+            None => PointUm {
+                x_um: self.cfg.start.x_mm.saturating_mul(1000),
+                y_um: self.cfg.start.y_mm.saturating_mul(1000),
+            },
+        };
+        match Agreement::from_mission(&m, self.cfg.id, start, self.cfg.rounds, now) {
+            Ok(a) => self.agreement = Some(a),
+            Err(e) => self.enter_fault(now, Fault::BadMission(e)),
+        }
+    }
+
+    fn state_message(&self, now: Instant) -> NeighbourState {
+        let pose = self.pose.unwrap_or(Pose {
+            x_m: mm_to_m(self.cfg.start.x_mm),
+            y_m: mm_to_m(self.cfg.start.y_mm),
+            th_rad: R::from_milli(self.cfg.start.th_mrad),
+        });
+        let l = self.hand_m();
+        let h = hand_point(&pose, l);
+        let pm = |x: R, y: R| PointMm {
+            x_mm: x.to_milli(),
+            y_mm: y.to_milli(),
+        };
+        let r = self.link.robot();
+        NeighbourState {
+            time_ms: now.as_millis() as u32,
+            pose_mm: pm(pose.x_m, pose.y_m),
+            heading_mrad: pose.th_rad.to_milli().clamp(-32_000, 32_000) as i16,
+            hand_mm: pm(h.x_m, h.y_m),
+            vel_mm_s: r.vel_mm_s,
+            rot_vel_mrad_s: (r.rot_vel_ddeg_s.saturating_mul(17_453) / 10_000).clamp(-32_000, 32_000) as i16,
+            phase: self.phase,
+            goal_mm: self.goal,
+        }
+    }
+
+    fn hand_m(&self) -> R {
+        let mm = self.mission.map_or(100, |m| i32::from(m.hand_distance_mm).max(1));
+        mm_to_m(mm)
+    }
+
+    fn enter_fault(&mut self, now: Instant, f: Fault) {
+        if self.fault != Some(f) {
+            self.stats.faults = self.stats.faults.wrapping_add(1);
+            warn!("node: fault");
+        }
+        self.fault = Some(f);
+        self.phase = Phase::Fault;
+        self.command(now, Twist::zero());
+        self.limiter.reset(Twist::zero());
+    }
+
+    fn command(&mut self, now: Instant, t: Twist<R>) {
+        self.last_cmd = t;
+        // m/s → mm/s; rad/s → °/s (× 57.2958), rounded to ARIA's 1 mm/s and 1 °/s.
+        let vel = t.vel_m_s.to_milli().clamp(-32_000, 32_000) as i16;
+        let w_mdeg = t.rot_vel_rad_s.to_milli().saturating_mul(57_296) / 1000;
+        let rot = ((w_mdeg + if w_mdeg >= 0 { 500 } else { -500 }) / 1000).clamp(-32_000, 32_000) as i16;
+        self.link.set_motion(now, Motion { vel_mm_s: vel, rot_vel_deg_s: rot });
+    }
+
+    /// Run whatever is due: the control tick on a new SIP, the staleness checks.
+    fn poll(&mut self, now: Instant) {
+        if let Some(a) = &self.agreement
+            && self.goal.is_none()
+            && let Some(g) = a.goal()
+        {
+            self.goal = Some(PointMm {
+                x_mm: (g.x_um + if g.x_um >= 0 { 500 } else { -500 }) / 1000,
+                y_mm: (g.y_um + if g.y_um >= 0 { 500 } else { -500 }) / 1000,
+            });
+        }
+        if !self.link.is_ready() {
+            self.phase = if self.stopped { Phase::Stopped } else { Phase::Connecting };
+            return;
+        }
+        let sip = self.link.robot().last_sip;
+        if sip != self.last_sip
+            && let Some(t) = sip
+        {
+            self.last_sip = sip;
+            self.tick(t);
+            return;
+        }
+        // No new SIP: is the last one stale?
+        if let Some(t) = self.last_sip
+            && now.saturating_since(t) > self.cfg.sip_max_age
+        {
+            self.enter_fault(now, Fault::StaleSip);
+        }
+    }
+
+    /// One control tick, on the SIP that arrived at `now`.
+    fn tick(&mut self, now: Instant) {
+        self.stats.ticks = self.stats.ticks.wrapping_add(1);
+        let dt = match self.last_tick {
+            Some(t) => R::from_milli(now.saturating_since(t).as_millis().min(1000) as i32),
+            None => R::from_milli(100),
+        };
+        self.last_tick = Some(now);
+        let r = self.link.robot();
+        // World pose: the start pose composed with the odometry pose.
+        let (ox, oy): (R, R) = (mm_to_m(r.pose.x_mm), mm_to_m(r.pose.y_mm));
+        let th_odo = R::from_int(i32::from(r.pose.th_4096)) * R::PI / R::from_int(2048);
+        let pose = Pose {
+            x_m: mm_to_m::<R>(self.cfg.start.x_mm) + self.start_cos * ox - self.start_sin * oy,
+            y_m: mm_to_m::<R>(self.cfg.start.y_mm) + self.start_sin * ox + self.start_cos * oy,
+            th_rad: (R::from_milli(self.cfg.start.th_mrad) + th_odo).wrap_angle(),
+        };
+        let vel: R = R::from_milli(i32::from(r.vel_mm_s));
+        let stalled = r.stall_bumpers.stalled();
+        let mut ranges: [Option<R>; 16] = [None; 16];
+        let mut any_fresh = false;
+        for (slot, out) in r.sonar.iter().zip(ranges.iter_mut()) {
+            if let Some(mm) = slot.fresh(now, self.cfg.sonar_max_age) {
+                *out = Some(R::from_int(i32::from(mm.min(5000))) / R::from_int(1000));
+                any_fresh = true;
+            }
+        }
+        // Plausibility: no faster than twice the top speed between SIPs.
+        if let Some(prev) = self.pose {
+            let step = (pose.x_m - prev.x_m).hypot(pose.y_m - prev.y_m);
+            let top = R::from_milli(i32::from(self.model.limits.trans_vel_top_mm_s));
+            if step > (top + top) * dt + R::from_milli(50) {
+                self.pose = Some(pose);
+                return self.enter_fault(now, Fault::PoseJump);
+            }
+            self.driven_m = self.driven_m + step;
+        }
+        self.pose = Some(pose);
+        if self.stopped {
+            self.phase = Phase::Stopped;
+            return self.command(now, Twist::zero());
+        }
+        if stalled {
+            return self.enter_fault(now, Fault::Stall);
+        }
+        if let Some(Fault::BadMission(_)) = self.fault {
+            return self.enter_fault(now, self.fault.unwrap_or(Fault::StaleSip));
+        }
+        match self.cfg.mode {
+            Mode::Hand => self.tick_hand(now, pose, dt),
+            Mode::Goal => {
+                if !any_fresh && self.goal.is_some() && !self.arrival.arrived() {
+                    return self.enter_fault(now, Fault::StaleSonar);
+                }
+                self.tick_goal(now, pose, vel, ranges, dt);
+            }
+        }
+    }
+
+    fn tick_goal(&mut self, now: Instant, pose: Pose<R>, vel: R, ranges: [Option<R>; 16], dt: R) {
+        self.fault = None;
+        let Some(g) = self.goal else {
+            self.phase = Phase::Agreeing;
+            return self.command(now, Twist::zero());
+        };
+        let goal: Point<R> = Point {
+            x_m: mm_to_m(g.x_mm),
+            y_m: mm_to_m(g.y_mm),
+        };
+        let dist = (goal.x_m - pose.x_m).hypot(goal.y_m - pose.y_m);
+        if self.arrival.update(dist) {
+            self.phase = Phase::Arrived;
+            self.avoider.reset();
+            self.limiter.reset(Twist::zero());
+            return self.command(now, Twist::zero());
+        }
+        let out = self.avoider.step(&AvoidInput {
+            pose,
+            goal,
+            vel_m_s: vel,
+            range_m: ranges,
+            driven_m: self.driven_m,
+        });
+        self.phase = if out.avoiding() { Phase::Avoiding } else { Phase::Driving };
+        let cmd = self.limiter.step(out.cmd, dt, self.avoider.limits());
+        // The governor and a stop are never delayed by the ramp.
+        let cmd = Twist {
+            vel_m_s: cmd.vel_m_s.min(out.cmd.vel_m_s.max(R::ZERO)),
+            ..cmd
+        };
+        self.last_output = Some(out);
+        self.command(now, cmd);
+    }
+
+    fn tick_hand(&mut self, now: Instant, pose: Pose<R>, dt: R) {
+        let Some(m) = self.mission else {
+            self.phase = Phase::Agreeing;
+            return self.command(now, Twist::zero());
+        };
+        let Some(me) = m.slot_of(self.cfg.id) else { return };
+        let Ok(graph) = Graph::of_mission(&m) else { return };
+        let l = self.hand_m();
+        let h = hand_point(&pose, l);
+        let k = R::from_milli(i32::from(self.cfg.k_hand_milli));
+        let (mut ux, mut uy) = (R::ZERO, R::ZERO);
+        let off = |j: usize| -> (R, R) { (mm_to_m(m.offsets_mm[j].x_mm), mm_to_m(m.offsets_mm[j].y_mm)) };
+        let (dix, diy) = off(me);
+        for j in 0..graph.len() {
+            let a = graph.weight_milli(me, j);
+            if a == 0 {
+                continue;
+            }
+            let fresh = self.neighbours[j]
+                .filter(|(_, t)| now.saturating_since(*t) <= self.cfg.neighbour_max_age);
+            let Some((s, _)) = fresh else {
+                return self.enter_fault(now, Fault::StaleNeighbour);
+            };
+            let (djx, djy) = off(j);
+            let a: R = R::from_milli(i32::from(a));
+            ux = ux - a * (h.x_m - mm_to_m(s.hand_mm.x_mm) - (dix - djx));
+            uy = uy - a * (h.y_m - mm_to_m(s.hand_mm.y_mm) - (diy - djy));
+        }
+        self.fault = None;
+        let u = Point {
+            x_m: k * ux,
+            y_m: k * uy,
+        };
+        let speed = u.x_m.hypot(u.y_m);
+        // Arrived when the hand has (almost) nowhere left to go.
+        if self.arrival.update(speed / k.max(R::from_milli(1))) {
+            self.phase = Phase::Arrived;
+            return self.command(now, Twist::zero());
+        }
+        self.phase = Phase::Driving;
+        let t = saturate_hand(hand_input_transform(pose.th_rad, u, l), self.avoider.limits());
+        let _ = dt;
+        self.command(now, t);
+    }
+}
