@@ -16,8 +16,8 @@
 
 use heapless::Deque;
 use protocol::{
-    Endpoint, FleetCommand, Key, MAX_ROBOTS, Message, Mission, NeighbourState,
-    OPERATOR_ID, Phase, PointMm, PointUm,
+    Endpoint, FleetCommand, Key, MAX_ROBOTS, Message, Mission, NeighbourState, OPERATOR_ID, Phase,
+    PointMm, PointUm,
 };
 
 use crate::avoid::{AvoidConfig, AvoidInput, AvoidOutput, Avoider};
@@ -369,7 +369,9 @@ impl<R: Real> Node<R> {
         }
         if now >= self.next_state && !self.outbox.is_full() {
             self.next_state = now + self.cfg.state_period;
-            let _ = self.outbox.push_back(Message::NeighbourState(self.state_message(now)));
+            let _ = self
+                .outbox
+                .push_back(Message::NeighbourState(self.state_message(now)));
         }
         let msg = self.outbox.pop_front()?;
         match self.radio.seal(&msg, out) {
@@ -446,14 +448,17 @@ impl<R: Real> Node<R> {
             heading_mrad: pose.th_rad.to_milli().clamp(-32_000, 32_000) as i16,
             hand_mm: pm(h.x_m, h.y_m),
             vel_mm_s: r.vel_mm_s,
-            rot_vel_mrad_s: (r.rot_vel_ddeg_s.saturating_mul(17_453) / 10_000).clamp(-32_000, 32_000) as i16,
+            rot_vel_mrad_s: (r.rot_vel_ddeg_s.saturating_mul(17_453) / 10_000)
+                .clamp(-32_000, 32_000) as i16,
             phase: self.phase,
             goal_mm: self.goal,
         }
     }
 
     fn hand_m(&self) -> R {
-        let mm = self.mission.map_or(100, |m| i32::from(m.hand_distance_mm).max(1));
+        let mm = self
+            .mission
+            .map_or(100, |m| i32::from(m.hand_distance_mm).max(1));
         mm_to_m(mm)
     }
 
@@ -473,8 +478,15 @@ impl<R: Real> Node<R> {
         // m/s → mm/s; rad/s → °/s (× 57.2958), rounded to ARIA's 1 mm/s and 1 °/s.
         let vel = t.vel_m_s.to_milli().clamp(-32_000, 32_000) as i16;
         let w_mdeg = t.rot_vel_rad_s.to_milli().saturating_mul(57_296) / 1000;
-        let rot = ((w_mdeg + if w_mdeg >= 0 { 500 } else { -500 }) / 1000).clamp(-32_000, 32_000) as i16;
-        self.link.set_motion(now, Motion { vel_mm_s: vel, rot_vel_deg_s: rot });
+        let rot =
+            ((w_mdeg + if w_mdeg >= 0 { 500 } else { -500 }) / 1000).clamp(-32_000, 32_000) as i16;
+        self.link.set_motion(
+            now,
+            Motion {
+                vel_mm_s: vel,
+                rot_vel_deg_s: rot,
+            },
+        );
     }
 
     /// Run whatever is due: the control tick on a new SIP, the staleness checks.
@@ -489,7 +501,11 @@ impl<R: Real> Node<R> {
             });
         }
         if !self.link.is_ready() {
-            self.phase = if self.stopped { Phase::Stopped } else { Phase::Connecting };
+            self.phase = if self.stopped {
+                Phase::Stopped
+            } else {
+                Phase::Connecting
+            };
             return;
         }
         let sip = self.link.robot().last_sip;
@@ -591,7 +607,11 @@ impl<R: Real> Node<R> {
             range_m: ranges,
             driven_m: self.driven_m,
         });
-        self.phase = if out.avoiding() { Phase::Avoiding } else { Phase::Driving };
+        self.phase = if out.avoiding() {
+            Phase::Avoiding
+        } else {
+            Phase::Driving
+        };
         let cmd = self.limiter.step(out.cmd, dt, self.avoider.limits());
         // The governor and a stop are never delayed by the ramp.
         let cmd = Twist {
@@ -607,13 +627,18 @@ impl<R: Real> Node<R> {
             self.phase = Phase::Agreeing;
             return self.command(now, Twist::zero());
         };
-        let Some(me) = m.slot_of(self.cfg.id) else { return };
-        let Ok(graph) = Graph::of_mission(&m) else { return };
+        let Some(me) = m.slot_of(self.cfg.id) else {
+            return;
+        };
+        let Ok(graph) = Graph::of_mission(&m) else {
+            return;
+        };
         let l = self.hand_m();
         let h = hand_point(&pose, l);
         let k = R::from_milli(i32::from(self.cfg.k_hand_milli));
         let (mut ux, mut uy) = (R::ZERO, R::ZERO);
-        let off = |j: usize| -> (R, R) { (mm_to_m(m.offsets_mm[j].x_mm), mm_to_m(m.offsets_mm[j].y_mm)) };
+        let off =
+            |j: usize| -> (R, R) { (mm_to_m(m.offsets_mm[j].x_mm), mm_to_m(m.offsets_mm[j].y_mm)) };
         let (dix, diy) = off(me);
         for j in 0..graph.len() {
             let a = graph.weight_milli(me, j);
@@ -642,7 +667,10 @@ impl<R: Real> Node<R> {
             return self.command(now, Twist::zero());
         }
         self.phase = Phase::Driving;
-        let t = saturate_hand(hand_input_transform(pose.th_rad, u, l), self.avoider.limits());
+        let t = saturate_hand(
+            hand_input_transform(pose.th_rad, u, l),
+            self.avoider.limits(),
+        );
         let _ = dt;
         self.command(now, t);
     }

@@ -3,4 +3,9 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod arcos;
 pub mod aria;
+pub mod report;
+pub mod scenario;
+pub mod sim;
+pub mod world;

@@ -1,27 +1,66 @@
-//! `host-sim`: the desktop command-line tool.
-use std::io::Read;
+//! `host-sim`: run the paper's experiments against simulated Pioneers, and ARIA tools.
+use std::io::{IsTerminal, Read, Write};
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant as WallClock;
 
 use clap::{Parser, Subcommand};
 use host_sim::aria::{self, Direction};
+use host_sim::report::{self, Report};
+use host_sim::scenario::{self, Scenario};
+use host_sim::sim::Sim;
 
 #[derive(Parser)]
 #[command(
     name = "host-sim",
     version,
-    about = "Pioneer simulation and ARIA tools"
+    about = "Pioneer multi-robot simulation and ARIA tools"
 )]
 struct Cli {
     #[command(subcommand)]
-    cmd: Cmd,
+    cmd: Option<Cmd>,
 }
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Run a scenario: a shipped one by name (`case1`) or a TOML file.
+    Run {
+        /// Scenario name or path (default: case3).
+        #[arg(default_value = "case3")]
+        scenario: String,
+        /// Seed (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output folder for the report, trace and figures.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Also write the JSON report here.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+    /// List the shipped scenarios.
+    List,
+    /// Generate a scenario TOML.
+    Gen {
+        #[command(subcommand)]
+        kind: GenKind,
+    },
     /// ARIA packet tools.
     Aria {
         #[command(subcommand)]
         cmd: AriaCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum GenKind {
+    /// N P3-DX robots swapping across a circle.
+    Circle {
+        /// Number of robots.
+        n: usize,
+        /// Circle radius, m (default: enough room for the robots).
+        #[arg(long)]
+        radius: Option<f64>,
     },
 }
 
@@ -42,9 +81,101 @@ enum AriaCmd {
     },
 }
 
+fn run(
+    name: &str,
+    seed: Option<u64>,
+    out: &PathBuf,
+    report_path: Option<&PathBuf>,
+) -> Result<bool, String> {
+    let sc = Scenario::load(name)?;
+    let seed = seed.unwrap_or(sc.seed);
+    let mut sim = Sim::new(sc, seed)?;
+    let tty = std::io::stderr().is_terminal();
+    let wall = WallClock::now();
+    sim.run(|frac| {
+        if tty {
+            let n = (frac * 40.0) as usize;
+            eprint!(
+                "\r[{}{}] {:3.0}%",
+                "#".repeat(n),
+                " ".repeat(40 - n.min(40)),
+                frac * 100.0
+            );
+            let _ = std::io::stderr().flush();
+        }
+    });
+    if tty {
+        eprint!("\r{}\r", " ".repeat(50));
+    }
+    let rep = Report::of(&sim, wall.elapsed().as_secs_f64());
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let base = out.join(&rep.scenario);
+    let json = serde_json::to_string_pretty(&rep).map_err(|e| e.to_string())?;
+    let write =
+        |p: PathBuf, s: &str| std::fs::write(&p, s).map_err(|e| format!("{}: {e}", p.display()));
+    write(base.with_extension("json"), &json)?;
+    if let Some(p) = report_path {
+        write(p.clone(), &json)?;
+    }
+    write(
+        out.join(format!("{}-trace.csv", rep.scenario)),
+        &report::trace_csv(&sim),
+    )?;
+    write(
+        out.join(format!("{}-trajectories.svg", rep.scenario)),
+        &report::trajectory_svg(&sim, 5.0),
+    )?;
+    write(
+        out.join(format!("{}-speeds.svg", rep.scenario)),
+        &report::speeds_svg(&sim),
+    )?;
+    print!("{}", rep.summary());
+    println!(
+        "  wrote {}/{}.json, -trace.csv, -trajectories.svg, -speeds.svg",
+        out.display(),
+        rep.scenario
+    );
+    Ok(rep.success)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.cmd {
+    let cmd = cli.cmd.unwrap_or(Cmd::Run {
+        scenario: "case3".into(),
+        seed: None,
+        out: "out".into(),
+        report: None,
+    });
+    let result = match cmd {
+        Cmd::Run {
+            scenario,
+            seed,
+            out,
+            report,
+        } => run(&scenario, seed, &out, report.as_ref()).map(|ok| {
+            if !ok {
+                eprintln!("host-sim: the run did not succeed");
+            }
+        }),
+        Cmd::List => {
+            for (name, text) in scenario::BUILTIN {
+                let desc = Scenario::from_toml(text)
+                    .map(|s| s.description)
+                    .unwrap_or_default();
+                println!("{name:<14} {desc}");
+            }
+            Ok(())
+        }
+        Cmd::Gen {
+            kind: GenKind::Circle { n, radius },
+        } => {
+            // Room for everyone: circumference ≥ 1.2 m per robot.
+            let r = radius.unwrap_or((n as f64 * 1.2 / std::f64::consts::TAU).max(3.0));
+            let sc = scenario::circle_swap(n, r, 60.0 + 2.0 * r / 0.4 * 1.5);
+            toml::to_string(&sc)
+                .map(|t| print!("{t}"))
+                .map_err(|e| e.to_string())
+        }
         Cmd::Aria {
             cmd: AriaCmd::Decode { from, hex },
         } => {

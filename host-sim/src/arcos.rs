@@ -1,0 +1,624 @@
+//! A simulated Pioneer ARCOS controller that speaks the serial protocol byte for byte
+//! (spec §4.2, §5, §6.3, §10.2). It never calls controller code: bytes in, bytes out.
+//!
+//! The world owns the true pose; this module owns what the controller owns: the
+//! handshake, the CONFIG reply, SIPs every 100 ms, the 2 s watchdog, motors and sonar
+//! switches, setpoints and their ramps, the limits, and odometry integrated from the
+//! wheels (with optional noise and drift), kept apart from the true pose.
+
+use firmware::model::RobotModel;
+use firmware::odometry::normalize_4096;
+use firmware::time::{Duration, Instant};
+use firmware::wire::{
+    Command, Config, Flags, Receiver, ServerPacket, Sip, SipIo, SipTail, SonarReading,
+    StallBumpers, Sync2Reply,
+};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// Connection state of the simulated controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServerState {
+    /// Waiting for SYNC0.
+    WaitSync0,
+    /// SYNC0 echoed; waiting for SYNC1.
+    WaitSync1,
+    /// SYNC1 echoed; waiting for SYNC2.
+    WaitSync2,
+    /// SYNC2 answered; waiting for OPEN.
+    Connected,
+    /// Open: SIPs flow, commands are obeyed.
+    Open,
+}
+
+/// Odometry error model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OdometryNoise {
+    /// Random scale error per update, fraction (MobileSim: 0.0075).
+    pub random_frac: f64,
+    /// Constant drift of the heading, rad per metre driven (a skid-steer AT pulls).
+    pub drift_rad_per_m: f64,
+}
+
+impl Default for OdometryNoise {
+    fn default() -> Self {
+        OdometryNoise {
+            random_frac: 0.0,
+            drift_rad_per_m: 0.0,
+        }
+    }
+}
+
+/// Working values the client can change; they go back to defaults on disconnect.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Working {
+    vel_max: f64,
+    rot_max: f64,
+    accel: f64,
+    decel: f64,
+    rot_accel: f64,
+    rot_decel: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Translate {
+    Vel(f64),
+    Move { remaining_m: f64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Rotate {
+    Vel(f64),
+    Head { target_rad: f64 },
+}
+
+/// One simulated Pioneer controller.
+#[derive(Debug, Clone)]
+pub struct SimPioneer {
+    /// The model it simulates.
+    pub model: &'static RobotModel,
+    name: String,
+    state: ServerState,
+    rx: Receiver,
+    out: Vec<u8>,
+    working: Working,
+    motors: bool,
+    sonar_on: bool,
+    translate: Translate,
+    rotate: Rotate,
+    /// Independent-wheel targets (VEL2), m/s, when that family is active.
+    wheels: Option<(f64, f64)>,
+    e_stop: bool,
+    /// Actual velocities, m/s and rad/s.
+    vel: f64,
+    rot_vel: f64,
+    last_packet: Option<Instant>,
+    next_sip: Instant,
+    /// Odometry in the controller's frame: x, y mm (f64), θ rad.
+    odo: (f64, f64, f64),
+    noise: OdometryNoise,
+    rng: ChaCha8Rng,
+    /// Blocked by contact during the last step.
+    pub stalled: bool,
+    /// Sonar discs fitted (16, or 8 for a front ring only).
+    pub sonar_count: usize,
+    next_fire: Instant,
+    fire_index: usize,
+    pending_sonar: Vec<SonarReading>,
+    /// Bytes that did not form a valid packet.
+    pub bad_frames: u32,
+    /// Watchdog trips.
+    pub watchdog_trips: u32,
+}
+
+/// SIP period.
+pub const SIP_CYCLE: Duration = Duration::from_millis(100);
+/// Watchdog.
+pub const WATCHDOG: Duration = Duration::from_millis(2000);
+/// One disc per array fires this often.
+pub const SONAR_CYCLE: Duration = Duration::from_millis(40);
+
+impl SimPioneer {
+    /// A controller for `model`, named `name`, seeded for its odometry noise.
+    pub fn new(model: &'static RobotModel, name: &str, noise: OdometryNoise, seed: u64) -> Self {
+        let mut s = SimPioneer {
+            model,
+            name: name.to_string(),
+            state: ServerState::WaitSync0,
+            rx: Receiver::new(),
+            out: Vec::new(),
+            working: Self::defaults(model),
+            motors: false,
+            sonar_on: false,
+            translate: Translate::Vel(0.0),
+            rotate: Rotate::Vel(0.0),
+            wheels: None,
+            e_stop: false,
+            vel: 0.0,
+            rot_vel: 0.0,
+            last_packet: None,
+            next_sip: Instant::ZERO,
+            odo: (0.0, 0.0, 0.0),
+            noise,
+            rng: rand::SeedableRng::seed_from_u64(seed),
+            stalled: false,
+            sonar_count: 16,
+            next_fire: Instant::ZERO,
+            fire_index: 0,
+            pending_sonar: Vec::new(),
+            bad_frames: 0,
+            watchdog_trips: 0,
+        };
+        s.reset_session();
+        s
+    }
+
+    fn defaults(model: &RobotModel) -> Working {
+        let l = model.limits;
+        Working {
+            vel_max: f64::from(l.trans_vel_max_mm_s) / 1000.0,
+            rot_max: f64::from(l.rot_vel_max_deg_s).to_radians(),
+            accel: f64::from(l.trans_accel_mm_s2) / 1000.0,
+            decel: f64::from(l.trans_decel_mm_s2) / 1000.0,
+            rot_accel: f64::from(l.rot_accel_deg_s2).to_radians(),
+            rot_decel: f64::from(l.rot_decel_deg_s2).to_radians(),
+        }
+    }
+
+    fn reset_session(&mut self) {
+        self.working = Self::defaults(self.model);
+        self.motors = false;
+        self.sonar_on = false;
+        self.translate = Translate::Vel(0.0);
+        self.rotate = Rotate::Vel(0.0);
+        self.wheels = None;
+        self.e_stop = false;
+        self.pending_sonar.clear();
+    }
+
+    /// Return the connection state.
+    pub fn state(&self) -> ServerState {
+        self.state
+    }
+
+    /// Return the actual velocities (m/s, rad/s).
+    pub fn velocity(&self) -> (f64, f64) {
+        (self.vel, self.rot_vel)
+    }
+
+    /// Return true when the motors are enabled.
+    pub fn motors_enabled(&self) -> bool {
+        self.motors
+    }
+
+    /// The client went away (a dropped socket): like CLOSE.
+    pub fn disconnect(&mut self) {
+        self.state = ServerState::WaitSync0;
+        self.reset_session();
+        self.rx.clear();
+    }
+
+    /// Take bytes from the client.
+    pub fn receive(&mut self, now: Instant, mut bytes: &[u8]) {
+        let before = self.rx.stats().bad_frames;
+        while !bytes.is_empty() {
+            let n = self.rx.feed(bytes);
+            bytes = &bytes[n..];
+            while let Some(frame) = self.rx.poll() {
+                let raw = frame.as_bytes().to_vec();
+                self.on_packet(now, &raw);
+            }
+        }
+        self.bad_frames += self.rx.stats().bad_frames - before;
+    }
+
+    /// Take the bytes to send to the client.
+    pub fn take_output(&mut self) -> Vec<u8> {
+        std::mem::take(&mut self.out)
+    }
+
+    fn emit(&mut self, pkt: ServerPacket<'_>) {
+        let mut buf = [0u8; 256];
+        if let Ok(n) = pkt.emit(&mut buf) {
+            self.out.extend_from_slice(&buf[..n]);
+        }
+    }
+
+    fn on_packet(&mut self, now: Instant, raw: &[u8]) {
+        let (id, data) = (raw[3], &raw[4..raw.len() - 2]);
+        let Ok(cmd) = Command::parse_parts(id, data) else {
+            return;
+        };
+        self.last_packet = Some(now);
+        match self.state {
+            ServerState::WaitSync0 | ServerState::WaitSync1 | ServerState::WaitSync2 => {
+                let expect = match self.state {
+                    ServerState::WaitSync0 => 0,
+                    ServerState::WaitSync1 => 1,
+                    _ => 2,
+                };
+                if id > 2 {
+                    return; // not part of the handshake: ignored
+                }
+                if id != expect {
+                    // ARCOS: an out-of-sequence SYNC starts again at SYNC0.
+                    self.state = ServerState::WaitSync0;
+                    if id != 0 {
+                        return;
+                    }
+                }
+                match id {
+                    0 => {
+                        self.emit(ServerPacket::SyncEcho(0));
+                        self.state = ServerState::WaitSync1;
+                    }
+                    1 => {
+                        self.emit(ServerPacket::SyncEcho(1));
+                        self.state = ServerState::WaitSync2;
+                    }
+                    _ => {
+                        let name = self.name.clone();
+                        self.emit(ServerPacket::Sync2(Sync2Reply {
+                            name: &name,
+                            class: "Pioneer",
+                            subclass: self.model.subtype,
+                        }));
+                        self.state = ServerState::Connected;
+                    }
+                }
+            }
+            ServerState::Connected => match cmd {
+                Command::Open(_) => {
+                    self.state = ServerState::Open;
+                    self.odo = (0.0, 0.0, 0.0);
+                    self.motors = false;
+                    self.sonar_on = true;
+                    self.next_sip = now;
+                    self.next_fire = now;
+                }
+                Command::Close(_) => self.disconnect(),
+                _ => {}
+            },
+            ServerState::Open => self.on_command(cmd),
+        }
+    }
+
+    fn tops(&self) -> (f64, f64) {
+        let l = self.model.limits;
+        (
+            f64::from(l.trans_vel_top_mm_s) / 1000.0,
+            f64::from(l.rot_vel_top_deg_s).to_radians(),
+        )
+    }
+
+    fn on_command(&mut self, cmd: Command<'_>) {
+        let (vtop, wtop) = self.tops();
+        let l = self.model.limits;
+        let acc_top = f64::from(l.trans_acc_top_mm_s2) / 1000.0;
+        let rot_acc_top = f64::from(l.rot_acc_top_deg_s2).to_radians();
+        match cmd {
+            Command::Close(_) => self.disconnect(),
+            Command::Config(_) => {
+                let c = self.config_packet();
+                let name = self.name.clone();
+                self.emit(ServerPacket::Config(Config { name: &name, ..c }));
+            }
+            Command::Enable(on) => self.motors = on,
+            Command::Sonar { enable, .. } => self.sonar_on = enable,
+            Command::SetMaxVel { vel_mm_s } => {
+                self.working.vel_max = (f64::from(vel_mm_s.max(0)) / 1000.0).min(vtop)
+            }
+            Command::SetMaxRotVel { rot_vel_deg_s } => {
+                self.working.rot_max = f64::from(rot_vel_deg_s.max(0)).to_radians().min(wtop)
+            }
+            Command::SetAccel { accel_mm_s2 } => {
+                let a = (f64::from(accel_mm_s2.unsigned_abs()) / 1000.0).min(acc_top);
+                if accel_mm_s2 >= 0 {
+                    self.working.accel = a;
+                } else {
+                    self.working.decel = a;
+                }
+            }
+            Command::SetRotAccel { accel_deg_s2 } => {
+                let a = f64::from(accel_deg_s2.unsigned_abs())
+                    .to_radians()
+                    .min(rot_acc_top);
+                if accel_deg_s2 >= 0 {
+                    self.working.rot_accel = a;
+                } else {
+                    self.working.rot_decel = a;
+                }
+            }
+            Command::Vel { vel_mm_s } => {
+                self.wheels = None;
+                self.e_stop = false;
+                self.translate = Translate::Vel(f64::from(vel_mm_s) / 1000.0);
+            }
+            Command::RotVel { rot_vel_deg_s } | Command::Rotate { rot_vel_deg_s } => {
+                self.wheels = None;
+                self.e_stop = false;
+                self.rotate = Rotate::Vel(f64::from(rot_vel_deg_s).to_radians());
+            }
+            Command::Move { dist_mm } => {
+                self.wheels = None;
+                self.translate = Translate::Move {
+                    remaining_m: f64::from(dist_mm) / 1000.0,
+                };
+            }
+            Command::Head { heading_deg } => {
+                self.wheels = None;
+                self.rotate = Rotate::Head {
+                    target_rad: f64::from(heading_deg).to_radians(),
+                };
+            }
+            Command::DeltaHead { delta_deg } => {
+                self.wheels = None;
+                self.rotate = Rotate::Head {
+                    target_rad: self.odo.2 + f64::from(delta_deg).to_radians(),
+                };
+            }
+            Command::Vel2 { left, right } => {
+                let unit = f64::from(self.model.vel2_divisor_mm_s) / 1000.0;
+                self.wheels = Some((f64::from(left) * unit, f64::from(right) * unit));
+                self.e_stop = false;
+            }
+            Command::Stop => {
+                self.wheels = None;
+                self.translate = Translate::Vel(0.0);
+                self.rotate = Rotate::Vel(0.0);
+            }
+            Command::EStop => {
+                self.wheels = None;
+                self.translate = Translate::Vel(0.0);
+                self.rotate = Rotate::Vel(0.0);
+                self.e_stop = true;
+            }
+            Command::SetOdometry => self.odo = (0.0, 0.0, 0.0),
+            // PULSE and everything else only feed the watchdog.
+            _ => {}
+        }
+    }
+
+    /// The CONFIG packet this controller answers with (realistic, non-zero limits).
+    pub fn config_packet(&self) -> Config<'static> {
+        let l = self.model.limits;
+        Config {
+            robot_class: "Pioneer",
+            subclass: self.model.subtype,
+            serial_number: "HOSTSIM",
+            rot_vel_top_deg_s: l.rot_vel_top_deg_s,
+            trans_vel_top_mm_s: l.trans_vel_top_mm_s,
+            rot_acc_top_deg_s2: l.rot_acc_top_deg_s2,
+            trans_acc_top_mm_s2: l.trans_acc_top_mm_s2,
+            pwm_max: 1000,
+            name: "",
+            sip_cycle_ms: 100,
+            host_baud: 0,
+            front_sonar: 1,
+            rear_sonar: u8::from(self.sonar_count > 8),
+            low_battery_dv: 110,
+            rev_count: 16_570,
+            watchdog_ms: 2000,
+            stall_val: 200,
+            stall_count_ms: 100,
+            rot_vel_max_deg_s: (self.working.rot_max.to_degrees().round()) as u16,
+            trans_vel_max_mm_s: (self.working.vel_max * 1000.0).round() as u16,
+            rot_accel_deg_s2: self.working.rot_accel.to_degrees().round() as u16,
+            rot_decel_deg_s2: self.working.rot_decel.to_degrees().round() as u16,
+            trans_accel_mm_s2: (self.working.accel * 1000.0).round() as u16,
+            trans_decel_mm_s2: (self.working.decel * 1000.0).round() as u16,
+            sonar_cycle_ms: 40,
+            auto_baud: 2,
+            ticks_mm: 128,
+            shutdown_volts_dv: 105,
+            firmware_version: "HS.1",
+            kinematics_delay_ms: 0,
+            ..Config::default()
+        }
+    }
+
+    /// Advance the controller's own clock: the watchdog, the ramps, the SIP timer. Returns
+    /// the wheel motion to apply to the true pose over `dt_s`: (v m/s, ω rad/s).
+    pub fn step(&mut self, now: Instant, dt_s: f64) -> (f64, f64) {
+        let open = self.state == ServerState::Open;
+        let watchdog = open
+            && self
+                .last_packet
+                .is_some_and(|t| now.saturating_since(t) > WATCHDOG);
+        if watchdog && (self.vel != 0.0 || self.rot_vel != 0.0) && !self.e_stop {
+            self.watchdog_trips += 1;
+        }
+        let (vtop, wtop) = self.tops();
+        let (mut v_target, mut w_target) = if !open || !self.motors || watchdog {
+            (0.0, 0.0)
+        } else if let Some((l, r)) = self.wheels {
+            let v = (l + r) / 2.0;
+            let w = (r - l) / 2.0 * f64::from(self.model.diff_conv_ppm) / 1e6 * 1000.0;
+            (v, w)
+        } else {
+            let v = match self.translate {
+                Translate::Vel(v) => v,
+                Translate::Move { remaining_m } => {
+                    let s = (2.0 * self.working.decel * remaining_m.abs()).sqrt();
+                    s.min(self.working.vel_max) * remaining_m.signum()
+                }
+            };
+            let w = match self.rotate {
+                Rotate::Vel(w) => w,
+                Rotate::Head { target_rad } => {
+                    let err = wrap(target_rad - self.odo.2);
+                    let s = (2.0 * self.working.rot_decel * err.abs()).sqrt();
+                    s.min(self.working.rot_max) * err.signum()
+                }
+            };
+            (v, w)
+        };
+        let vmax = self.working.vel_max.min(vtop);
+        let wmax = self.working.rot_max.min(wtop);
+        v_target = v_target.clamp(-vmax, vmax);
+        w_target = w_target.clamp(-wmax, wmax);
+        let l = self.model.limits;
+        let (acc, dec) = if self.e_stop {
+            let top = f64::from(l.trans_acc_top_mm_s2) / 1000.0;
+            (top, top)
+        } else {
+            (self.working.accel, self.working.decel)
+        };
+        self.vel = ramp(self.vel, v_target, acc, dec, dt_s);
+        let (racc, rdec) = if self.e_stop {
+            let top = f64::from(l.rot_acc_top_deg_s2).to_radians();
+            (top, top)
+        } else {
+            (self.working.rot_accel, self.working.rot_decel)
+        };
+        self.rot_vel = ramp(self.rot_vel, w_target, racc, rdec, dt_s);
+        // Position-control bookkeeping.
+        if let Translate::Move { remaining_m } = &mut self.translate {
+            *remaining_m -= self.vel * dt_s;
+            if remaining_m.abs() < 0.002 {
+                self.translate = Translate::Vel(0.0);
+            }
+        }
+        (self.vel, self.rot_vel)
+    }
+
+    /// Integrate odometry from what the wheels actually did over `dt_s` (the world
+    /// passes the motion after contact handling: a blocked robot's wheels still turn a
+    /// little less than commanded, as a stalled Pioneer's do not at all).
+    pub fn integrate_odometry(&mut self, v: f64, w: f64, dt_s: f64) {
+        let mut ds = v * dt_s;
+        let mut dth = w * dt_s;
+        if self.noise.random_frac > 0.0 {
+            let e = self.noise.random_frac;
+            ds *= 1.0 + self.rng.gen_range(-e..=e);
+            dth *= 1.0 + self.rng.gen_range(-e..=e);
+        }
+        dth += self.noise.drift_rad_per_m * ds.abs();
+        let (x, y, th) = self.odo;
+        let mid = th + dth / 2.0;
+        self.odo = (
+            x + ds * 1000.0 * mid.cos(),
+            y + ds * 1000.0 * mid.sin(),
+            wrap(th + dth),
+        );
+    }
+
+    /// Return the sonar discs due to fire at `now` (one per array every 40 ms).
+    pub fn sonar_due(&mut self, now: Instant) -> Vec<usize> {
+        let mut due = Vec::new();
+        if self.state != ServerState::Open || !self.sonar_on {
+            self.next_fire = now;
+            return due;
+        }
+        while now >= self.next_fire {
+            due.push(self.fire_index % 8);
+            if self.sonar_count > 8 {
+                due.push(8 + self.fire_index % 8);
+            }
+            self.fire_index = (self.fire_index + 1) % 8;
+            self.next_fire = self.next_fire + SONAR_CYCLE;
+        }
+        due
+    }
+
+    /// Record the range a disc measured (mm).
+    pub fn record_sonar(&mut self, disc: usize, range_mm: u16) {
+        // A second reading of the same disc in one SIP replaces the first (ARIA ignores
+        // the first of two anyway).
+        self.pending_sonar.retain(|r| usize::from(r.number) != disc);
+        self.pending_sonar.push(SonarReading {
+            number: disc as u8,
+            range_mm,
+        });
+    }
+
+    /// Emit a SIP if one is due.
+    pub fn poll_sip(&mut self, now: Instant) {
+        if self.state != ServerState::Open || now < self.next_sip {
+            return;
+        }
+        self.next_sip = self.next_sip + SIP_CYCLE;
+        if self.next_sip <= now {
+            self.next_sip = now + SIP_CYCLE;
+        }
+        let conv = f64::from(self.model.dist_conv_um) / 1000.0;
+        let to_units = |mm: f64| ((mm / conv).round() as i64).rem_euclid(65536) as u16;
+        // Wheel speeds from v and ω through DiffConv (as MobileSim does): ω = (R−L)/2 × c.
+        let diff = self.rot_vel / (f64::from(self.model.diff_conv_ppm) / 1e6) / 1000.0;
+        let left = ((self.vel - diff) * 1000.0).round() as i16;
+        let right = ((self.vel + diff) * 1000.0).round() as i16;
+        let mut sonar = heapless::Vec::new();
+        for r in self.pending_sonar.drain(..) {
+            let _ = sonar.push(r);
+        }
+        let mut flags = 0u16;
+        if self.motors {
+            flags |= Flags::MOTORS;
+        }
+        if self.sonar_on {
+            flags |= Flags::SONAR_ALL;
+        }
+        let moving = self.vel.abs() > 1e-4 || self.rot_vel.abs() > 1e-4;
+        let th = normalize_4096((self.odo.2 / std::f64::consts::TAU * 4096.0).round() as i32);
+        let sip = Sip {
+            moving,
+            xpos: to_units(self.odo.0),
+            ypos: to_units(self.odo.1),
+            thpos_4096: if th == 2048 { -2048 } else { th },
+            left_vel_mm_s: left,
+            right_vel_mm_s: right,
+            battery_dv: 130,
+            stall_bumpers: StallBumpers(if self.stalled {
+                StallBumpers::BOTH_STALLED
+            } else {
+                0
+            }),
+            control: 0,
+            flags: Flags(flags),
+            compass_2deg: 0,
+            sonar,
+            tail: SipTail {
+                io: Some(SipIo {
+                    grip_state: 0,
+                    anport: 0,
+                    analog: 0,
+                    digin: 0xFF,
+                    digout: 0xFF,
+                }),
+                battery_x10_dv: Some(130),
+                charge_stage: Some(0),
+                rot_vel_ddeg_s: Some((self.rot_vel.to_degrees() * 10.0).round() as i16),
+                fault_flags: Some(0),
+                lat_vel_mm_s: Some(0),
+                temperature_c: Some(-127),
+                state_of_charge_pct: Some(0),
+                timestamp_us: None,
+                flags3: None,
+            },
+        };
+        self.emit(ServerPacket::Sip(sip));
+    }
+}
+
+fn ramp(cur: f64, target: f64, acc: f64, dec: f64, dt: f64) -> f64 {
+    // Speeding up (away from zero) uses acc; slowing down uses dec.
+    let speeding_up = target.abs() > cur.abs() && target.signum() * cur.signum() >= 0.0;
+    let rate = if speeding_up { acc } else { dec } * dt;
+    if (target - cur).abs() <= rate {
+        target
+    } else {
+        cur + rate * (target - cur).signum()
+    }
+}
+
+/// Wrap an angle to (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let mut a = a % t;
+    if a > std::f64::consts::PI {
+        a -= t;
+    } else if a <= -std::f64::consts::PI {
+        a += t;
+    }
+    a
+}

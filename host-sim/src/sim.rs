@@ -1,0 +1,696 @@
+//! The lockstep simulation: each robot's firmware [`Node`] talks ARIA bytes to its own
+//! [`SimPioneer`] and protocol frames over a simulated radio, in a world with sonar.
+//!
+//! Virtual time advances in fixed 10 ms steps; every random draw comes from one ChaCha
+//! stream seeded by the scenario seed, and everything is visited in robot order, so the
+//! same scenario and seed give the same trace, bit for bit.
+
+use firmware::math::{Fx, Real};
+use firmware::model::RobotModel;
+use firmware::node::{Mode, Node, NodeConfig, WorldPose};
+use firmware::time::Instant;
+use protocol::{Gains as PGains, Key, MAX_ROBOTS, Mission, Phase, PointMm};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::arcos::{OdometryNoise, SimPioneer};
+use crate::scenario::{Obstacle, Scenario};
+use crate::world::{Grid, Shape, V2, clearance, footprint};
+
+/// The simulation step.
+pub const STEP_MS: u64 = 10;
+/// Trace sample period.
+pub const SAMPLE_MS: u64 = 100;
+/// The fleet key used in simulation.
+pub const SIM_KEY: Key = Key([0x5A; 32]);
+
+/// What host-sim needs from a Node, whichever number type it runs on.
+pub trait Brain {
+    /// Bytes from the Pioneer.
+    fn handle_aria(&mut self, now: Instant, bytes: &[u8]);
+    /// One radio frame.
+    fn handle_radio(&mut self, now: Instant, frame: &[u8]);
+    /// Bytes for the Pioneer.
+    fn poll_aria(&mut self, now: Instant, out: &mut [u8]) -> usize;
+    /// A radio frame to send.
+    fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize>;
+    /// The phase.
+    fn phase(&self) -> Phase;
+    /// The agreed or given goal.
+    fn goal(&self) -> Option<PointMm>;
+    /// The last command: m/s, rad/s.
+    fn command(&self) -> (f64, f64);
+    /// FO of the last avoidance step.
+    fn front(&self) -> f64;
+}
+
+impl<R: Real> Brain for Node<R> {
+    fn handle_aria(&mut self, now: Instant, bytes: &[u8]) {
+        Node::handle_aria(self, now, bytes)
+    }
+    fn handle_radio(&mut self, now: Instant, frame: &[u8]) {
+        Node::handle_radio(self, now, frame)
+    }
+    fn poll_aria(&mut self, now: Instant, out: &mut [u8]) -> usize {
+        Node::poll_aria(self, now, out)
+    }
+    fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize> {
+        Node::poll_radio(self, now, out)
+    }
+    fn phase(&self) -> Phase {
+        Node::phase(self)
+    }
+    fn goal(&self) -> Option<PointMm> {
+        Node::goal(self)
+    }
+    fn command(&self) -> (f64, f64) {
+        let c = self.last_command();
+        (c.vel_m_s.to_f64(), c.rot_vel_rad_s.to_f64())
+    }
+    fn front(&self) -> f64 {
+        self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
+    }
+}
+
+/// One sample of one robot.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Sample {
+    /// Time, s.
+    pub t_s: f64,
+    /// True pose: x m, y m, heading rad.
+    pub x_m: f64,
+    /// m.
+    pub y_m: f64,
+    /// rad.
+    pub th_rad: f64,
+    /// Actual forward speed, m/s.
+    pub v_m_s: f64,
+    /// Actual turn rate, rad/s.
+    pub w_rad_s: f64,
+    /// The Node's phase.
+    pub phase: Phase,
+    /// FO membership of the last avoidance step.
+    pub front: f64,
+}
+
+/// A robot in the simulation.
+pub struct SimRobot {
+    /// Its id.
+    pub id: u8,
+    /// Its model.
+    pub model: &'static RobotModel,
+    /// The firmware.
+    pub brain: Box<dyn Brain>,
+    /// The simulated controller.
+    pub pioneer: SimPioneer,
+    /// True pose: x, y m, heading rad.
+    pub pose: (f64, f64, f64),
+    /// Start pose.
+    pub start: (f64, f64, f64),
+    /// The goal the report judges against (given, or the central consensus).
+    pub goal: [f64; 2],
+    /// Samples.
+    pub trace: Vec<Sample>,
+    /// Distance driven, m.
+    pub path_m: f64,
+    /// First time within the goal tolerance for good, s.
+    pub reached_at: Option<f64>,
+    /// Contacts this robot was in.
+    pub contacts: u32,
+    in_contact: bool,
+}
+
+/// A frame in flight.
+#[derive(Debug, Clone)]
+struct Flight {
+    at_ms: u64,
+    seq: u64,
+    to: usize,
+    frame: Vec<u8>,
+}
+
+/// The simulation.
+pub struct Sim {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The seed.
+    pub seed: u64,
+    /// Robots, in scenario order.
+    pub robots: Vec<SimRobot>,
+    obstacles: Vec<Shape>,
+    obstacle_grid: Grid,
+    rng: ChaCha8Rng,
+    air: Vec<Flight>,
+    air_seq: u64,
+    /// Simulated time, ms.
+    pub now_ms: u64,
+    /// Contacts (rising edges, robot–robot and robot–obstacle).
+    pub collisions: u32,
+    /// Smallest footprint-to-footprint distance between robots, m.
+    pub min_robot_clearance_m: f64,
+    /// Smallest robot-to-obstacle distance, m.
+    pub min_obstacle_clearance_m: f64,
+    /// The first avoidance action: (time s, smallest distance between robot centres m).
+    pub first_avoidance: Option<(f64, f64)>,
+    /// Radio frames sent / delivered.
+    pub radio_sent: u64,
+    /// Radio frames delivered.
+    pub radio_delivered: u64,
+    /// Serial bytes corrupted or dropped.
+    pub serial_faults: u64,
+    robot_grid: Grid,
+}
+
+/// Success tolerance: within 0.10 m of the goal (design.md §2).
+pub const GOAL_TOL_M: f64 = 0.10;
+
+fn deg(v: f64) -> f64 {
+    v.to_radians()
+}
+
+/// The central consensus goals of a scenario's formation (the paper's high-level step).
+pub fn central_goals(s: &Scenario) -> Result<Vec<[f64; 2]>, String> {
+    let Some(f) = &s.formation else {
+        return Ok(s
+            .robots
+            .iter()
+            .map(|r| r.goal.unwrap_or([r.start[0], r.start[1]]))
+            .collect());
+    };
+    let m = mission(s).ok_or("formation without a mission")?;
+    let g = firmware::consensus::Graph::of_mission(&m).map_err(|e| format!("{e:?}"))?;
+    let starts: Vec<[f64; 2]> = s.robots.iter().map(|r| [r.start[0], r.start[1]]).collect();
+    if f.mode == "hand" {
+        // Hands start L ahead of the centres; the goals are for the hands.
+        let l = f.hand_distance_m;
+        let hands: Vec<[f64; 2]> = s
+            .robots
+            .iter()
+            .map(|r| {
+                [
+                    r.start[0] + l * deg(r.start[2]).cos(),
+                    r.start[1] + l * deg(r.start[2]).sin(),
+                ]
+            })
+            .collect();
+        let goals = g
+            .final_goals(&hands, &f.offsets)
+            .map_err(|e| format!("{e:?}"))?;
+        return Ok(goals[..s.robots.len()].to_vec());
+    }
+    let goals = g
+        .final_goals(&starts, &f.offsets)
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(s.robots
+        .iter()
+        .enumerate()
+        .map(|(i, r)| r.goal.unwrap_or(goals[i]))
+        .collect())
+}
+
+/// The mission message a scenario's formation describes.
+pub fn mission(s: &Scenario) -> Option<Mission> {
+    let f = s.formation.as_ref()?;
+    let n = s.robots.len().min(MAX_ROBOTS);
+    let mut m = Mission {
+        revision: 1,
+        robot_count: n as u8,
+        robot_ids: [0; MAX_ROBOTS],
+        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
+        offsets_mm: [PointMm::default(); MAX_ROBOTS],
+        hand_distance_mm: (f.hand_distance_m * 1000.0).round() as u16,
+        gains: [PGains::default(); MAX_ROBOTS],
+        max_vel_mm_s: (s.controller.vel_max_m_s * 1000.0) as u16,
+        max_rot_vel_mrad_s: (s.controller.rot_vel_max_rad_s * 1000.0) as u16,
+        epsilon_micro: 0,
+    };
+    for (i, r) in s.robots.iter().take(n).enumerate() {
+        m.robot_ids[i] = r.id;
+        m.offsets_mm[i] = PointMm {
+            x_mm: (f.offsets[i][0] * 1000.0).round() as i32,
+            y_mm: (f.offsets[i][1] * 1000.0).round() as i32,
+        };
+    }
+    let slot = |id: u8| s.robots.iter().position(|r| r.id == id);
+    match f.graph.as_str() {
+        "cycle" => {
+            for i in 0..n {
+                m.adjacency_milli[(i + 1) % n][i] = 1000;
+            }
+        }
+        "edges" => {
+            for e in &f.edges {
+                if let (Some(from), Some(to)) = (slot(e[0]), slot(e[1])) {
+                    m.adjacency_milli[to][from] = 1000;
+                }
+            }
+        }
+        _ => {
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j {
+                        m.adjacency_milli[i][j] = 1000;
+                    }
+                }
+            }
+        }
+    }
+    Some(m)
+}
+
+impl Sim {
+    /// Build a simulation of `scenario` with `seed`.
+    pub fn new(scenario: Scenario, seed: u64) -> Result<Sim, String> {
+        let goals = central_goals(&scenario)?;
+        let mission = mission(&scenario);
+        let hand_mode = scenario
+            .formation
+            .as_ref()
+            .is_some_and(|f| f.mode == "hand");
+        let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
+        let c = &scenario.controller;
+        let mut robots = Vec::new();
+        for (i, r) in scenario.robots.iter().enumerate() {
+            let model = RobotModel::from_subtype(&r.model).ok_or("unknown model")?;
+            let start = (r.start[0], r.start[1], deg(r.start[2]));
+            let mut cfg = NodeConfig::new(
+                r.id,
+                WorldPose {
+                    x_mm: (start.0 * 1000.0).round() as i32,
+                    y_mm: (start.1 * 1000.0).round() as i32,
+                    th_mrad: (start.2 * 1000.0).round() as i32,
+                },
+                SIM_KEY,
+            );
+            cfg.link.fallback_model = model;
+            cfg.mission = mission;
+            cfg.goal = r.goal.map(|g| PointMm {
+                x_mm: (g[0] * 1000.0).round() as i32,
+                y_mm: (g[1] * 1000.0).round() as i32,
+            });
+            cfg.mode = if hand_mode { Mode::Hand } else { Mode::Goal };
+            cfg.vel_max_mm_s = (c.vel_max_m_s * 1000.0) as u16;
+            cfg.rot_vel_max_mrad_s = (c.rot_vel_max_rad_s * 1000.0) as u16;
+            cfg.k_v_milli = (c.k_v * 1000.0) as u16;
+            cfg.k_w_milli = (c.k_w * 1000.0) as u16;
+            cfg.k_hand_milli = (c.k_hand * 1000.0) as u16;
+            let brain: Box<dyn Brain> = if c.fixed_point {
+                Box::new(Node::<Fx>::new(cfg))
+            } else {
+                Box::new(Node::<f32>::new(cfg))
+            };
+            let noise = OdometryNoise {
+                random_frac: scenario.noise.odometry_frac,
+                drift_rad_per_m: scenario.noise.odometry_drift_rad_per_m,
+            };
+            let mut pioneer = SimPioneer::new(model, &format!("robot{}", r.id), noise, rng.r#gen());
+            if r.front_sonar_only {
+                pioneer.sonar_count = 8;
+            }
+            robots.push(SimRobot {
+                id: r.id,
+                model,
+                brain,
+                pioneer,
+                pose: start,
+                start,
+                goal: goals[i],
+                trace: Vec::new(),
+                path_m: 0.0,
+                reached_at: None,
+                contacts: 0,
+                in_contact: false,
+            });
+        }
+        let obstacles: Vec<Shape> = scenario
+            .obstacles
+            .iter()
+            .map(|o| match o {
+                Obstacle::Box {
+                    center,
+                    size,
+                    angle_deg,
+                } => Shape::rect(
+                    V2::new(center[0], center[1]),
+                    size[0],
+                    size[1],
+                    deg(*angle_deg),
+                ),
+                Obstacle::Circle { center, radius } => Shape::Circle {
+                    c: V2::new(center[0], center[1]),
+                    r: *radius,
+                },
+                Obstacle::Wall { from, to } => {
+                    Shape::segment(V2::new(from[0], from[1]), V2::new(to[0], to[1]))
+                }
+            })
+            .collect();
+        let mut obstacle_grid = Grid::new(2.0);
+        for (i, o) in obstacles.iter().enumerate() {
+            let (c, r) = o.bound();
+            obstacle_grid.insert(i, c, r);
+        }
+        Ok(Sim {
+            scenario,
+            seed,
+            robots,
+            obstacles,
+            obstacle_grid,
+            rng,
+            air: Vec::new(),
+            air_seq: 0,
+            now_ms: 0,
+            collisions: 0,
+            min_robot_clearance_m: f64::INFINITY,
+            min_obstacle_clearance_m: f64::INFINITY,
+            first_avoidance: None,
+            radio_sent: 0,
+            radio_delivered: 0,
+            serial_faults: 0,
+            robot_grid: Grid::new(2.0),
+        })
+    }
+
+    /// Return the obstacles' shapes.
+    pub fn obstacles(&self) -> &[Shape] {
+        &self.obstacles
+    }
+
+    /// Pass serial bytes through the noise model.
+    fn serial(&mut self, bytes: &[u8]) -> Vec<u8> {
+        let (pc, pd) = (
+            self.scenario.noise.serial_corrupt,
+            self.scenario.noise.serial_drop,
+        );
+        if pc == 0.0 && pd == 0.0 {
+            return bytes.to_vec();
+        }
+        let mut out = Vec::with_capacity(bytes.len());
+        for &b in bytes {
+            if self.rng.gen_bool(pd) {
+                self.serial_faults += 1;
+                continue;
+            }
+            if self.rng.gen_bool(pc) {
+                self.serial_faults += 1;
+                out.push(b ^ (1 << self.rng.gen_range(0..8)));
+            } else {
+                out.push(b);
+            }
+        }
+        out
+    }
+
+    /// Is every robot done (arrived, within tolerance)?
+    pub fn all_arrived(&self) -> bool {
+        self.robots
+            .iter()
+            .all(|r| r.brain.phase() == Phase::Arrived && dist(r.pose, r.goal) <= GOAL_TOL_M)
+    }
+
+    /// Run to the end: all robots arrived or the time limit.
+    pub fn run(&mut self, mut progress: impl FnMut(f64)) {
+        let limit_ms = (self.scenario.time_limit_s * 1000.0) as u64;
+        // Keep going one second past arrival, so "arrived" is shown to hold.
+        let mut done_since: Option<u64> = None;
+        while self.now_ms < limit_ms {
+            self.step();
+            if self.now_ms % 1000 == 0 {
+                progress(self.now_ms as f64 / limit_ms as f64);
+            }
+            if self.all_arrived() {
+                let since = *done_since.get_or_insert(self.now_ms);
+                if self.now_ms - since >= 1000 {
+                    break;
+                }
+            } else {
+                done_since = None;
+            }
+        }
+    }
+
+    /// Advance one step.
+    pub fn step(&mut self) {
+        let now = Instant::from_millis(self.now_ms);
+        let dt = STEP_MS as f64 / 1000.0;
+        let mut buf = [0u8; 512];
+        // 1. Firmware → Pioneer, firmware → radio.
+        for i in 0..self.robots.len() {
+            let n = self.robots[i].brain.poll_aria(now, &mut buf);
+            if n > 0 {
+                let bytes = self.serial(&buf[..n]);
+                self.robots[i].pioneer.receive(now, &bytes);
+            }
+            while let Some(n) = self.robots[i].brain.poll_radio(now, &mut buf) {
+                let frame = buf[..n].to_vec();
+                self.broadcast(i, frame);
+            }
+        }
+        // 2. Pioneer physics, sonar, SIPs → firmware.
+        self.physics(now, dt);
+        for i in 0..self.robots.len() {
+            for disc in self.robots[i].pioneer.sonar_due(now) {
+                if let Some(mm) = self.sonar(i, disc) {
+                    self.robots[i].pioneer.record_sonar(disc, mm);
+                }
+            }
+            self.robots[i].pioneer.poll_sip(now);
+            let out = self.robots[i].pioneer.take_output();
+            if !out.is_empty() {
+                let bytes = self.serial(&out);
+                self.robots[i].brain.handle_aria(now, &bytes);
+            }
+        }
+        // 3. Radio deliveries due now, in (time, send order).
+        if !self.air.is_empty() {
+            self.air.sort_by_key(|f| (f.at_ms, f.seq));
+            let due = self.air.partition_point(|f| f.at_ms <= self.now_ms);
+            let delivered: Vec<Flight> = self.air.drain(..due).collect();
+            for f in delivered {
+                self.radio_delivered += 1;
+                self.robots[f.to].brain.handle_radio(now, &f.frame);
+            }
+        }
+        // 4. Book-keeping.
+        if self.first_avoidance.is_none()
+            && self
+                .robots
+                .iter()
+                .any(|r| r.brain.phase() == Phase::Avoiding)
+        {
+            let mut d = f64::INFINITY;
+            for a in 0..self.robots.len() {
+                for b in a + 1..self.robots.len() {
+                    let (p, q) = (self.robots[a].pose, self.robots[b].pose);
+                    d = d.min((p.0 - q.0).hypot(p.1 - q.1));
+                }
+            }
+            self.first_avoidance = Some((self.now_ms as f64 / 1000.0, d));
+        }
+        self.now_ms += STEP_MS;
+        let t_s = self.now_ms as f64 / 1000.0;
+        for r in &mut self.robots {
+            let d = dist(r.pose, r.goal);
+            if d <= GOAL_TOL_M {
+                r.reached_at.get_or_insert(t_s);
+            } else {
+                r.reached_at = None;
+            }
+            if self.now_ms % SAMPLE_MS == 0 {
+                let (v, w) = r.pioneer.velocity();
+                r.trace.push(Sample {
+                    t_s,
+                    x_m: r.pose.0,
+                    y_m: r.pose.1,
+                    th_rad: r.pose.2,
+                    v_m_s: v,
+                    w_rad_s: w,
+                    phase: r.brain.phase(),
+                    front: r.brain.front(),
+                });
+            }
+        }
+    }
+
+    fn broadcast(&mut self, from: usize, frame: Vec<u8>) {
+        self.radio_sent += 1;
+        let cfg = self.scenario.radio.clone();
+        let p = self.robots[from].pose;
+        for to in 0..self.robots.len() {
+            if to == from {
+                continue;
+            }
+            let q = self.robots[to].pose;
+            if cfg.range_m > 0.0 && (p.0 - q.0).hypot(p.1 - q.1) > cfg.range_m {
+                continue;
+            }
+            if cfg.loss > 0.0 && self.rng.gen_bool(cfg.loss.min(1.0)) {
+                continue;
+            }
+            let copies = if cfg.duplicate > 0.0 && self.rng.gen_bool(cfg.duplicate.min(1.0)) {
+                2
+            } else {
+                1
+            };
+            for _ in 0..copies {
+                let jitter = if cfg.jitter_ms > 0.0 {
+                    self.rng.gen_range(0.0..cfg.jitter_ms)
+                } else {
+                    0.0
+                };
+                let at_ms = self.now_ms
+                    + ((cfg.latency_ms + jitter) / STEP_MS as f64).ceil().max(1.0) as u64 * STEP_MS;
+                self.air_seq += 1;
+                self.air.push(Flight {
+                    at_ms,
+                    seq: self.air_seq,
+                    to,
+                    frame: frame.clone(),
+                });
+            }
+        }
+    }
+
+    fn shape_of(&self, i: usize, pose: (f64, f64, f64)) -> Shape {
+        footprint(self.robots[i].model, pose.0, pose.1, pose.2)
+    }
+
+    fn physics(&mut self, now: Instant, dt: f64) {
+        let n = self.robots.len();
+        self.robot_grid.clear();
+        for i in 0..n {
+            let p = self.robots[i].pose;
+            let (c, r) = self.shape_of(i, p).bound();
+            self.robot_grid.insert(i, c, r + 0.6);
+        }
+        let mut proposals = Vec::with_capacity(n);
+        for i in 0..n {
+            let (v, w) = self.robots[i].pioneer.step(now, dt);
+            let (x, y, th) = self.robots[i].pose;
+            let mid = th + w * dt / 2.0;
+            proposals.push((
+                (
+                    x + v * dt * mid.cos(),
+                    y + v * dt * mid.sin(),
+                    crate::arcos::wrap(th + w * dt),
+                ),
+                v,
+                w,
+            ));
+        }
+        let mut near = Vec::new();
+        let mut blocked = vec![false; n];
+        for i in 0..n {
+            let shape = self.shape_of(i, proposals[i].0);
+            let (c, r) = shape.bound();
+            let mut hit = false;
+            self.obstacle_grid.query(c, r + 0.1, &mut near);
+            for &o in &near {
+                let d = clearance(&shape, &self.obstacles[o]);
+                self.min_obstacle_clearance_m = self.min_obstacle_clearance_m.min(d.max(0.0));
+                if d <= 0.0 {
+                    hit = true;
+                }
+            }
+            self.robot_grid.query(c, r + 0.6, &mut near);
+            for &j in &near {
+                if j == i {
+                    continue;
+                }
+                // Against the other's proposal and its current pose: neither may overlap.
+                let other_now = self.shape_of(j, self.robots[j].pose);
+                let other_next = self.shape_of(j, proposals[j].0);
+                let d = clearance(&shape, &other_now).min(clearance(&shape, &other_next));
+                if j > i {
+                    self.min_robot_clearance_m = self.min_robot_clearance_m.min(clearance(
+                        &self.shape_of(i, self.robots[i].pose),
+                        &other_now,
+                    ));
+                }
+                if d <= 0.0 {
+                    hit = true;
+                }
+            }
+            blocked[i] = hit;
+        }
+        for i in 0..n {
+            let r = &mut self.robots[i];
+            let ((x, y, th), v, w) = proposals[i];
+            if blocked[i] {
+                if !r.in_contact {
+                    r.contacts += 1;
+                    self.collisions += 1;
+                }
+                r.in_contact = true;
+                r.pioneer.stalled = true;
+                r.pioneer.integrate_odometry(0.0, 0.0, dt);
+            } else {
+                r.in_contact = false;
+                r.pioneer.stalled = false;
+                r.path_m += (x - r.pose.0).hypot(y - r.pose.1);
+                r.pose = (x, y, th);
+                r.pioneer.integrate_odometry(v, w, dt);
+            }
+        }
+    }
+
+    /// One sonar reading for robot `i`'s disc, mm (None = the reading was lost).
+    fn sonar(&mut self, i: usize, disc: usize) -> Option<u16> {
+        let noise = self.scenario.noise.clone();
+        if noise.sonar_dropout > 0.0 && self.rng.gen_bool(noise.sonar_dropout.min(1.0)) {
+            return None;
+        }
+        let r = &self.robots[i];
+        let s = r.model.sonar[disc];
+        let (x, y, th) = r.pose;
+        let (sx, sy) = (f64::from(s.x_mm) / 1000.0, f64::from(s.y_mm) / 1000.0);
+        let o = V2::new(
+            x + sx * th.cos() - sy * th.sin(),
+            y + sx * th.sin() + sy * th.cos(),
+        );
+        let heading = th + deg(f64::from(s.heading_deg));
+        let mut near = Vec::new();
+        self.robot_grid.query(o, 5.2, &mut near);
+        let others: Vec<Shape> = near
+            .iter()
+            .filter(|&&j| j != i)
+            .map(|&j| self.shape_of(j, self.robots[j].pose))
+            .collect();
+        self.obstacle_grid.query(o, 5.2, &mut near);
+        let mut best = f64::INFINITY;
+        // Seven rays across the 30° cone; the nearest echo wins.
+        for k in -3..=3 {
+            let a = heading + deg(5.0 * f64::from(k));
+            let d = V2::new(a.cos(), a.sin());
+            let shapes = near
+                .iter()
+                .map(|&o| &self.obstacles[o])
+                .chain(others.iter());
+            for sh in shapes {
+                if let Some(t) = sh.ray(o, d) {
+                    if noise.sonar_specular_deg > 0.0 {
+                        let p = V2::new(o.x + d.x * t, o.y + d.y * t);
+                        if sh.incidence(p, d) > deg(noise.sonar_specular_deg) {
+                            continue;
+                        }
+                    }
+                    best = best.min(t);
+                }
+            }
+        }
+        if !best.is_finite() || best > 5.0 {
+            return Some(5000);
+        }
+        if noise.sonar_sigma_m > 0.0 {
+            // Box–Muller.
+            let (u1, u2): (f64, f64) = (self.rng.gen_range(1e-12..1.0), self.rng.r#gen());
+            best +=
+                noise.sonar_sigma_m * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        }
+        Some((best.clamp(0.1, 5.0) * 1000.0).round() as u16)
+    }
+}
+
+fn dist(p: (f64, f64, f64), g: [f64; 2]) -> f64 {
+    (p.0 - g[0]).hypot(p.1 - g[1])
+}

@@ -1,0 +1,355 @@
+//! The simulated world: obstacles (rotated boxes, circles, wall segments), robot
+//! footprints (P3-DX circle, P3-AT rectangle), sonar cones, clearances and contact.
+//! All in metres and radians, `f64`.
+
+/// A 2-D point or vector.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct V2 {
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+}
+
+impl V2 {
+    /// Make a vector.
+    pub const fn new(x: f64, y: f64) -> Self {
+        V2 { x, y }
+    }
+    fn sub(self, o: V2) -> V2 {
+        V2::new(self.x - o.x, self.y - o.y)
+    }
+    fn add(self, o: V2) -> V2 {
+        V2::new(self.x + o.x, self.y + o.y)
+    }
+    fn scale(self, k: f64) -> V2 {
+        V2::new(self.x * k, self.y * k)
+    }
+    fn dot(self, o: V2) -> f64 {
+        self.x * o.x + self.y * o.y
+    }
+    fn cross(self, o: V2) -> f64 {
+        self.x * o.y - self.y * o.x
+    }
+    /// Length.
+    pub fn norm(self) -> f64 {
+        self.x.hypot(self.y)
+    }
+    fn rot(self, a: f64) -> V2 {
+        let (s, c) = a.sin_cos();
+        V2::new(c * self.x - s * self.y, s * self.x + c * self.y)
+    }
+}
+
+/// A convex shape.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape {
+    /// A disc.
+    Circle {
+        /// Centre.
+        c: V2,
+        /// Radius, m.
+        r: f64,
+    },
+    /// A convex polygon, counter-clockwise (boxes), or a segment (two points).
+    Poly(Vec<V2>),
+}
+
+impl Shape {
+    /// A box of size `w × h` centred at `c`, rotated by `angle_rad`.
+    pub fn rect(c: V2, w: f64, h: f64, angle_rad: f64) -> Shape {
+        let (hw, hh) = (w / 2.0, h / 2.0);
+        let pts = [
+            V2::new(-hw, -hh),
+            V2::new(hw, -hh),
+            V2::new(hw, hh),
+            V2::new(-hw, hh),
+        ];
+        Shape::Poly(pts.iter().map(|p| p.rot(angle_rad).add(c)).collect())
+    }
+
+    /// A wall segment.
+    pub fn segment(a: V2, b: V2) -> Shape {
+        Shape::Poly(vec![a, b])
+    }
+
+    fn edges(&self) -> Vec<(V2, V2)> {
+        match self {
+            Shape::Circle { .. } => Vec::new(),
+            Shape::Poly(p) if p.len() == 2 => vec![(p[0], p[1])],
+            Shape::Poly(p) => (0..p.len()).map(|i| (p[i], p[(i + 1) % p.len()])).collect(),
+        }
+    }
+
+    /// Return a bounding circle (centre, radius), for the spatial index.
+    pub fn bound(&self) -> (V2, f64) {
+        match self {
+            Shape::Circle { c, r } => (*c, *r),
+            Shape::Poly(p) => {
+                let n = p.len() as f64;
+                let c = p
+                    .iter()
+                    .fold(V2::default(), |a, q| a.add(*q))
+                    .scale(1.0 / n);
+                let r = p.iter().map(|q| q.sub(c).norm()).fold(0.0, f64::max);
+                (c, r)
+            }
+        }
+    }
+
+    /// Return true if `p` is inside (polygons with three or more points, circles).
+    fn contains(&self, p: V2) -> bool {
+        match self {
+            Shape::Circle { c, r } => p.sub(*c).norm() <= *r,
+            Shape::Poly(pts) if pts.len() >= 3 => (0..pts.len()).all(|i| {
+                let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
+                b.sub(a).cross(p.sub(a)) >= 0.0
+            }),
+            Shape::Poly(_) => false,
+        }
+    }
+
+    /// Distance along the ray `o + t d` (|d| = 1) to the first hit, if any.
+    pub fn ray(&self, o: V2, d: V2) -> Option<f64> {
+        match self {
+            Shape::Circle { c, r } => {
+                let oc = o.sub(*c);
+                let b = oc.dot(d);
+                let cc = oc.dot(oc) - r * r;
+                let disc = b * b - cc;
+                if disc < 0.0 {
+                    return None;
+                }
+                let s = disc.sqrt();
+                let t1 = -b - s;
+                let t2 = -b + s;
+                if t1 >= 0.0 {
+                    Some(t1)
+                } else if t2 >= 0.0 {
+                    Some(0.0)
+                } else {
+                    None
+                }
+            }
+            Shape::Poly(_) => {
+                let mut best: Option<f64> = None;
+                for (a, b) in self.edges() {
+                    let e = b.sub(a);
+                    let den = d.cross(e);
+                    if den.abs() < 1e-12 {
+                        continue;
+                    }
+                    let t = a.sub(o).cross(e) / den;
+                    let u = a.sub(o).cross(d) / den;
+                    if t >= 0.0 && (0.0..=1.0).contains(&u) {
+                        best = Some(best.map_or(t, |x: f64| x.min(t)));
+                    }
+                }
+                best
+            }
+        }
+    }
+
+    /// The incidence angle of a ray hitting this shape at `p` (0 = head on), rad.
+    pub fn incidence(&self, p: V2, d: V2) -> f64 {
+        let n = match self {
+            Shape::Circle { c, .. } => p.sub(*c),
+            Shape::Poly(_) => {
+                let mut best = (f64::INFINITY, V2::new(1.0, 0.0));
+                for (a, b) in self.edges() {
+                    let dist = point_segment(p, a, b);
+                    if dist < best.0 {
+                        let e = b.sub(a);
+                        best = (dist, V2::new(-e.y, e.x));
+                    }
+                }
+                best.1
+            }
+        };
+        let n = n.scale(1.0 / n.norm().max(1e-12));
+        n.dot(d).abs().clamp(0.0, 1.0).acos()
+    }
+}
+
+fn point_segment(p: V2, a: V2, b: V2) -> f64 {
+    let e = b.sub(a);
+    let l2 = e.dot(e);
+    let t = if l2 > 0.0 {
+        (p.sub(a).dot(e) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    p.sub(a.add(e.scale(t))).norm()
+}
+
+fn segment_segment(a: V2, b: V2, c: V2, d: V2) -> f64 {
+    let (e, f) = (b.sub(a), d.sub(c));
+    let den = e.cross(f);
+    if den.abs() > 1e-12 {
+        let t = c.sub(a).cross(f) / den;
+        let u = c.sub(a).cross(e) / den;
+        if (0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u) {
+            return 0.0;
+        }
+    }
+    point_segment(a, c, d)
+        .min(point_segment(b, c, d))
+        .min(point_segment(c, a, b))
+        .min(point_segment(d, a, b))
+}
+
+/// Signed distance between two shapes: the gap, or minus an estimate of the
+/// penetration when they overlap.
+pub fn clearance(s: &Shape, t: &Shape) -> f64 {
+    match (s, t) {
+        (Shape::Circle { c: a, r: ra }, Shape::Circle { c: b, r: rb }) => {
+            a.sub(*b).norm() - ra - rb
+        }
+        (Shape::Circle { c, r }, p @ Shape::Poly(_))
+        | (p @ Shape::Poly(_), Shape::Circle { c, r }) => {
+            let d = p
+                .edges()
+                .iter()
+                .map(|(a, b)| point_segment(*c, *a, *b))
+                .fold(f64::INFINITY, f64::min);
+            if p.contains(*c) { -(d + r) } else { d - r }
+        }
+        (Shape::Poly(pa), Shape::Poly(pb)) => {
+            let mut d = f64::INFINITY;
+            for (a, b) in s.edges() {
+                for (c, e) in t.edges() {
+                    d = d.min(segment_segment(a, b, c, e));
+                }
+            }
+            let inside = pa.iter().any(|p| t.contains(*p)) || pb.iter().any(|p| s.contains(*p));
+            if inside {
+                -d.max(1e-3)
+            } else if d == 0.0 {
+                -1e-3
+            } else {
+                d
+            }
+        }
+    }
+}
+
+/// A robot's footprint at a pose.
+pub fn footprint(model: &firmware::model::RobotModel, x: f64, y: f64, th: f64) -> Shape {
+    if model.footprint_radius_mm > 0 {
+        Shape::Circle {
+            c: V2::new(x, y),
+            r: f64::from(model.footprint_radius_mm) / 1000.0,
+        }
+    } else {
+        Shape::rect(
+            V2::new(x, y),
+            2.0 * f64::from(model.footprint_half_length_mm) / 1000.0,
+            2.0 * f64::from(model.footprint_half_width_mm) / 1000.0,
+            th,
+        )
+    }
+}
+
+/// A uniform grid over bounding circles, rebuilt each step: neighbour queries cost about
+/// the number of nearby things, not all pairs.
+#[derive(Debug, Clone, Default)]
+pub struct Grid {
+    cell_m: f64,
+    cells: std::collections::HashMap<(i32, i32), Vec<usize>>,
+}
+
+impl Grid {
+    /// A grid of `cell_m` cells.
+    pub fn new(cell_m: f64) -> Self {
+        Grid {
+            cell_m,
+            cells: std::collections::HashMap::new(),
+        }
+    }
+
+    fn key(&self, x: f64, y: f64) -> (i32, i32) {
+        (
+            (x / self.cell_m).floor() as i32,
+            (y / self.cell_m).floor() as i32,
+        )
+    }
+
+    /// Forget everything.
+    pub fn clear(&mut self) {
+        for v in self.cells.values_mut() {
+            v.clear();
+        }
+    }
+
+    /// Insert item `i` with bounding circle `(c, r)`.
+    pub fn insert(&mut self, i: usize, c: V2, r: f64) {
+        let (x0, y0) = self.key(c.x - r, c.y - r);
+        let (x1, y1) = self.key(c.x + r, c.y + r);
+        for gx in x0..=x1 {
+            for gy in y0..=y1 {
+                self.cells.entry((gx, gy)).or_default().push(i);
+            }
+        }
+    }
+
+    /// Items whose cells meet the disc `(c, r)` (deduplicated, ascending).
+    pub fn query(&self, c: V2, r: f64, out: &mut Vec<usize>) {
+        out.clear();
+        let (x0, y0) = self.key(c.x - r, c.y - r);
+        let (x1, y1) = self.key(c.x + r, c.y + r);
+        for gx in x0..=x1 {
+            for gy in y0..=y1 {
+                if let Some(v) = self.cells.get(&(gx, gy)) {
+                    out.extend_from_slice(v);
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+    }
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn rays_and_clearances() {
+        let b = Shape::rect(V2::new(2.0, 0.0), 0.4, 0.4, 0.0);
+        let t = b.ray(V2::new(0.0, 0.0), V2::new(1.0, 0.0)).unwrap();
+        assert!((t - 1.8).abs() < 1e-9);
+        assert!(b.ray(V2::new(0.0, 0.0), V2::new(-1.0, 0.0)).is_none());
+        let c = Shape::Circle {
+            c: V2::new(0.0, 3.0),
+            r: 0.5,
+        };
+        assert!((c.ray(V2::new(0.0, 0.0), V2::new(0.0, 1.0)).unwrap() - 2.5).abs() < 1e-9);
+        let r = Shape::Circle {
+            c: V2::new(1.0, 0.0),
+            r: 0.25,
+        };
+        assert!((clearance(&r, &b) - 0.55).abs() < 1e-9);
+        let touching = Shape::Circle {
+            c: V2::new(1.6, 0.0),
+            r: 0.25,
+        };
+        assert!(clearance(&touching, &b) < 0.0);
+        let r2 = Shape::rect(V2::new(2.0, 1.0), 0.4, 0.4, 0.3);
+        assert!(clearance(&b, &r2) > 0.0);
+        let r3 = Shape::rect(V2::new(2.1, 0.1), 0.4, 0.4, 0.3);
+        assert!(clearance(&b, &r3) < 0.0);
+        // Head-on incidence is 0, grazing is near π/2.
+        assert!(b.incidence(V2::new(1.8, 0.0), V2::new(1.0, 0.0)) < 1e-6);
+    }
+
+    #[test]
+    fn grid_finds_neighbours() {
+        let mut g = Grid::new(1.0);
+        g.insert(0, V2::new(0.0, 0.0), 0.3);
+        g.insert(1, V2::new(5.0, 5.0), 0.3);
+        g.insert(2, V2::new(0.9, 0.2), 0.3);
+        let mut out = Vec::new();
+        g.query(V2::new(0.0, 0.0), 1.0, &mut out);
+        assert_eq!(out, [0, 2]);
+    }
+}
