@@ -429,6 +429,11 @@ impl<R: Real> Avoider<R> {
                 goal_visible = vis;
             }
         }
+        // With the goal roughly ahead, the corridor is the way to it: an echo in the
+        // corridor short of the goal hides it, whatever the beam toward the goal says.
+        let ahead = ramp(err.abs(), deg(20), deg(40));
+        let corridor_free = R::ONE - ramp(nearest_clear + self.front_m - p.dist_m, R::from_milli(-100), R::from_milli(100));
+        goal_visible = goal_visible.min(R::ONE - ahead * (R::ONE - corridor_free));
         let u_shape = front.min(left.min(right));
 
         // NewWay.

@@ -154,6 +154,37 @@ impl Graph {
         (500_000_000 / dmax).max(1) as u32
     }
 
+    /// The number of rounds of `x[k+1] = (I − εL) x[k]` after which every robot is within
+    /// `tol` (relative to the initial spread) of the limit, from any start: the iteration
+    /// is run on each unit vector and compared with the left eigenvector. Every robot
+    /// computes the same number from the same mission (plain `f64` arithmetic, no
+    /// library calls), so they all stop at the same round. Capped at `max`.
+    pub fn rounds_needed(&self, eps_micro: u32, tol: f64, max: u32) -> u32 {
+        let Ok(w) = self.left_eigenvector() else { return max };
+        let n = self.n;
+        let eps = f64::from(eps_micro) / 1e6;
+        let mut worst = 0;
+        for j in 0..n {
+            let mut x = [0f64; MAX_ROBOTS];
+            x[j] = 1.0;
+            let mut k = 0;
+            while k < max && (0..n).any(|i| (x[i] - w[j]).abs() > tol) {
+                let mut next = x;
+                for (i, nx) in next.iter_mut().enumerate().take(n) {
+                    let mut s = 0.0;
+                    for (jj, xj) in x.iter().enumerate().take(n) {
+                        s += f64::from(self.a_milli[i][jj]) / 1000.0 * (x[i] - xj);
+                    }
+                    *nx = x[i] - eps * s;
+                }
+                x = next;
+                k += 1;
+            }
+            worst = worst.max(k);
+        }
+        worst
+    }
+
     /// The normalised left eigenvector `w` of the Laplacian for eigenvalue 0
     /// (`wᵀ L = 0`, `Σ w = 1`).
     pub fn left_eigenvector(&self) -> Result<[f64; MAX_ROBOTS], ConsensusError> {
@@ -231,9 +262,11 @@ impl Graph {
 /// the slowest robot it has heard of).
 pub const HISTORY: usize = 16;
 
-/// Rounds of the distributed agreement by default: enough for any strongly connected
-/// graph of up to [`MAX_ROBOTS`] robots at ε = 1/(2Δmax) to settle below 1 µm.
-pub const DEFAULT_ROUNDS: u32 = 250;
+/// Rounds of the distributed agreement by default: 0 = as many as the graph needs
+/// ([`Graph::rounds_needed`]).
+pub const DEFAULT_ROUNDS: u32 = 0;
+/// The most rounds the automatic choice picks.
+pub const MAX_AUTO_ROUNDS: u32 = 2000;
 
 #[derive(Debug, Clone, Copy)]
 struct Slot {
@@ -314,6 +347,13 @@ impl Agreement {
             eps_micro
         };
         graph.check_step(eps_micro)?;
+        // 0 rounds: as many as this graph needs to settle to 10⁻⁸ of the spread (below
+        // 1 µm for robots spread over 20 m), plus two.
+        let rounds = if rounds == 0 {
+            graph.rounds_needed(eps_micro, 1e-8, MAX_AUTO_ROUNDS).saturating_add(2)
+        } else {
+            rounds
+        };
         let mut offsets_um = [PointUm::default(); MAX_ROBOTS];
         for (o, p) in offsets_um.iter_mut().zip(offsets) {
             *o = um(*p);
@@ -604,6 +644,18 @@ mod test {
         );
         let none = Graph::from_edges(3, &[]).unwrap();
         assert_eq!(none.left_eigenvector(), Err(ConsensusError::NoSpanningTree));
+    }
+
+    #[test]
+    fn rounds_needed_follows_the_spectrum() {
+        let k3 = Graph::complete(3).unwrap();
+        let cycle = Graph::from_edges(3, &[(0, 1), (1, 2), (2, 0)]).unwrap();
+        // K3 at ε = 1/4 contracts by 1/4 a round, the cycle at ε = 1/2 by 1/2.
+        let a = k3.rounds_needed(k3.default_step_micro(), 1e-8, 2000);
+        let b = cycle.rounds_needed(cycle.default_step_micro(), 1e-8, 2000);
+        assert!((13..=15).contains(&a), "{a}");
+        assert!((26..=30).contains(&b), "{b}");
+        assert!(b > a, "the cycle converges more slowly");
     }
 
     #[test]
