@@ -13,7 +13,7 @@
 //!   `k (V t_latency + V² / 2 a_brake) + margin` ahead of the body (`k` = 2 when obstacles
 //!   may be robots closing at our speed) and the membership ramps down to 0 over the
 //!   front sensitivity beyond that. The bearings are the Pioneer's true, uneven ones.
-//! * the **side regions** (left: discs 0, 1, 14, 15; right: 6, 7, 8, 9) measure the gap
+//! * the **side regions** (left: discs 0, 1; right: 6, 7, the front half) measure the gap
 //!   between the echo and the body outline, with their own, shorter sensitivity.
 //!
 //! **Inference.** The rule table of design.md §1 is evaluated as zero-order Sugeno
@@ -23,7 +23,10 @@
 //! and moves continuously with the readings. A braking governor then caps the forward
 //! speed so the robot can always stop before the nearest corridor echo; it is what makes
 //! "an obstacle inside the stop region gives zero forward speed" hold whatever the rules
-//! say.
+//! say. One deliberate exception to the plain weighted mean: turn commands of opposite
+//! sign do not cancel (two rules pulling left and right would leave the robot standing
+//! between them); the heavier direction wins, with hysteresis, and an exact tie keeps
+//! right.
 //!
 //! **NewWay** (Fig. 7): β is the smallest turn, either way, that puts the echo of every
 //! detecting front disc (cone edge included) outside the corridor; with one detecting
@@ -40,9 +43,9 @@ use crate::model::RobotModel;
 /// Discs of the front corridor.
 pub const FRONT_DISCS: [usize; 6] = [1, 2, 3, 4, 5, 6];
 /// Discs of the left side region.
-pub const LEFT_DISCS: [usize; 4] = [0, 1, 15, 14];
+pub const LEFT_DISCS: [usize; 2] = [0, 1];
 /// Discs of the right side region.
-pub const RIGHT_DISCS: [usize; 4] = [7, 6, 8, 9];
+pub const RIGHT_DISCS: [usize; 2] = [7, 6];
 
 /// Tuning of the avoidance. Distances m, times s, speeds m/s.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -185,7 +188,6 @@ struct Disc<R> {
     /// cos/sin of the cone edge nearest the robot's axis.
     cos_in: R,
     sin_in: R,
-    heading: R,
 }
 
 /// The avoidance controller for one robot. See the module documentation.
@@ -200,6 +202,11 @@ pub struct Avoider<R> {
     rect: bool,
     side: Option<Side>,
     clear_ticks: u8,
+    half_beam_cos: R,
+    half_beam_sin: R,
+    turn_left: Option<bool>,
+    /// P control is turning the long way round, to the left if true.
+    long_way: Option<bool>,
 }
 
 /// Half the beam width, milliradians (30° beam).
@@ -242,7 +249,6 @@ impl<R: Real> Avoider<R> {
                 sin: heading.sin(),
                 cos_in: inner.cos(),
                 sin_in: inner.sin(),
-                heading,
             }
         });
         let rect = model.footprint_radius_mm == 0;
@@ -265,6 +271,10 @@ impl<R: Real> Avoider<R> {
             rect,
             side: None,
             clear_ticks: 0,
+            half_beam_cos: half_beam.cos(),
+            half_beam_sin: half_beam.sin(),
+            turn_left: None,
+            long_way: None,
         }
     }
 
@@ -281,6 +291,8 @@ impl<R: Real> Avoider<R> {
     /// Forget the held side (a new drive).
     pub fn reset(&mut self) {
         self.side = None;
+        self.turn_left = None;
+        self.long_way = None;
         self.clear_ticks = 0;
     }
 
@@ -334,6 +346,7 @@ impl<R: Real> Avoider<R> {
         let v_now = input.vel_m_s.max(p.cmd.vel_m_s.min(self.lim.vel_max_m_s));
         let inner = self.front_inner_m(v_now);
         let lat_full = self.half_width_m + c.lateral_margin_m;
+        let c_lat_ramp = c.lateral_ramp_m;
 
         // Front corridor.
         let mut front = R::ZERO;
@@ -401,39 +414,35 @@ impl<R: Real> Avoider<R> {
         // S.
         let start = ramp(input.driven_m, c.start_full_m, c.start_end_m);
 
-        // GV: the disc looking toward the goal sees past it.
-        let mut goal_visible = R::ZERO;
-        if p.dist_m < R::from_milli(300) {
-            goal_visible = R::ONE;
+        // GV: the body-wide path to the goal is free in the sonar picture: no echo (beam
+        // centre or either cone edge) lies in the corridor from the robot to the goal.
+        let goal_visible = if p.dist_m < R::from_milli(300) {
+            R::ONE
         } else {
-            // Every disc looking within 20° of the goal must see past it (the minimum, so
-            // the answer does not depend on which of two equally close discs is asked).
-            let mut any = false;
-            let mut vis = R::ONE;
+            let (ux, uy) = (err.cos(), err.sin());
+            let mut blocked = R::ZERO;
             for (i, d) in self.discs.iter().enumerate() {
-                let off = (d.heading - err).wrap_angle().abs();
-                if off > deg(20) {
+                let Some(r) = self.reading(input.range_m[i]) else {
                     continue;
-                }
-                any = true;
-                let v = match input.range_m[i] {
-                    Some(r) => {
-                        let seen = d.x.hypot(d.y) + r;
-                        R::ONE - ramp(seen - p.dist_m, R::from_milli(-100), R::from_milli(200))
-                    }
-                    None => R::ZERO,
                 };
-                vis = vis.min(v);
+                // Cone edges: rotate the beam direction by ±half a beam.
+                let (hc, hs) = (self.half_beam_cos, self.half_beam_sin);
+                for (c, s) in [
+                    (d.cos, d.sin),
+                    (d.cos * hc - d.sin * hs, d.sin * hc + d.cos * hs),
+                    (d.cos * hc + d.sin * hs, d.sin * hc - d.cos * hs),
+                ] {
+                    let (px, py) = (d.x + r * c, d.y + r * s);
+                    let along = px * ux + py * uy;
+                    if along <= R::ZERO || along >= p.dist_m {
+                        continue;
+                    }
+                    let lateral = (px * uy - py * ux).abs();
+                    blocked = blocked.max(ramp(lateral, lat_full, lat_full + c_lat_ramp));
+                }
             }
-            if any {
-                goal_visible = vis;
-            }
-        }
-        // With the goal roughly ahead, the corridor is the way to it: an echo in the
-        // corridor short of the goal hides it, whatever the beam toward the goal says.
-        let ahead = ramp(err.abs(), deg(20), deg(40));
-        let corridor_free = R::ONE - ramp(nearest_clear + self.front_m - p.dist_m, R::from_milli(-100), R::from_milli(100));
-        goal_visible = goal_visible.min(R::ONE - ahead * (R::ONE - corridor_free));
+            R::ONE - blocked
+        };
         let u_shape = front.min(left.min(right));
 
         // NewWay.
@@ -449,6 +458,7 @@ impl<R: Real> Avoider<R> {
             self.clear_ticks = self.clear_ticks.saturating_add(1);
             if self.clear_ticks > 10 {
                 self.side = None;
+                self.turn_left = None;
             }
         }
 
@@ -478,6 +488,27 @@ impl<R: Real> Avoider<R> {
             self.gains.k_w * (err + two_pi)
         }
         .clamp(-wmax, wmax);
+        // When the turn toward the goal is blocked (TP below 0.4), P control turns the
+        // long way round, as rule 6 does at the start. The direction is latched until the
+        // goal is nearly ahead or the short way has cleared (TP above 0.8), so the robot
+        // does not swing between the two ways.
+        let err_left = err > R::ZERO;
+        self.long_way = match self.long_way {
+            Some(d) if err.abs() > deg(30) && turn_possible < R::from_milli(800) => Some(d),
+            Some(_) => None,
+            None if turn_possible < R::from_milli(400) && err.abs() > deg(30) => Some(!err_left),
+            None => None,
+        };
+        let wp = match self.long_way {
+            // Turning left (or right) all the way to the goal bearing.
+            Some(true) => {
+                (self.gains.k_w * if err_left { err } else { err + two_pi }).clamp(-wmax, wmax)
+            }
+            Some(false) => {
+                (self.gains.k_w * if err_left { err - two_pi } else { err }).clamp(-wmax, wmax)
+            }
+            None => wp,
+        };
         let turn_side = side.or(self.side).unwrap_or(Side::Right);
         let offset = R::from_milli(15 * i32::from(c.robot_number));
         let outputs = [
@@ -490,12 +521,31 @@ impl<R: Real> Avoider<R> {
             (vp.min(offset), (c.k_avoid * beta).clamp(-wmax, wmax)),
         ];
         let mut total = R::ZERO;
-        let (mut v, mut w) = (R::ZERO, R::ZERO);
+        let mut v = R::ZERO;
+        let (mut left_turn, mut right_turn) = (R::ZERO, R::ZERO);
         for (wr, (vr, wr_out)) in rules.iter().zip(outputs) {
             total = total + *wr;
             v = v + *wr * vr;
-            w = w + *wr * wr_out;
+            if wr_out > R::ZERO {
+                left_turn = left_turn + *wr * wr_out;
+            } else {
+                right_turn = right_turn - *wr * wr_out;
+            }
         }
+        // Opposite turns do not cancel: a robot told "left" by one rule and "right" by
+        // another would stand still between them. The heavier direction wins, the held
+        // one unless the other is a quarter heavier, and an exact tie keeps right.
+        let margin = R::from_milli(1250);
+        let turn_left = match self.turn_left {
+            _ if left_turn == R::ZERO || right_turn == R::ZERO => left_turn > right_turn,
+            Some(true) => right_turn <= left_turn * margin,
+            Some(false) => left_turn > right_turn * margin,
+            None => left_turn > right_turn,
+        };
+        if left_turn > R::ZERO && right_turn > R::ZERO {
+            self.turn_left = Some(turn_left);
+        }
+        let mut w = if turn_left { left_turn } else { -right_turn };
         if total > R::ZERO {
             v = v / total;
             w = w / total;

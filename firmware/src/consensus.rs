@@ -160,7 +160,9 @@ impl Graph {
     /// computes the same number from the same mission (plain `f64` arithmetic, no
     /// library calls), so they all stop at the same round. Capped at `max`.
     pub fn rounds_needed(&self, eps_micro: u32, tol: f64, max: u32) -> u32 {
-        let Ok(w) = self.left_eigenvector() else { return max };
+        let Ok(w) = self.left_eigenvector() else {
+            return max;
+        };
         let n = self.n;
         let eps = f64::from(eps_micro) / 1e6;
         let mut worst = 0;
@@ -350,7 +352,9 @@ impl Agreement {
         // 0 rounds: as many as this graph needs to settle to 10⁻⁸ of the spread (below
         // 1 µm for robots spread over 20 m), plus two.
         let rounds = if rounds == 0 {
-            graph.rounds_needed(eps_micro, 1e-8, MAX_AUTO_ROUNDS).saturating_add(2)
+            graph
+                .rounds_needed(eps_micro, 1e-8, MAX_AUTO_ROUNDS)
+                .saturating_add(2)
         } else {
             rounds
         };

@@ -42,6 +42,8 @@ pub trait Brain {
     fn command(&self) -> (f64, f64);
     /// FO of the last avoidance step.
     fn front(&self) -> f64;
+    /// The last avoidance step, for debugging.
+    fn debug(&self) -> String;
 }
 
 impl<R: Real> Brain for Node<R> {
@@ -69,6 +71,9 @@ impl<R: Real> Brain for Node<R> {
     }
     fn front(&self) -> f64 {
         self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
+    }
+    fn debug(&self) -> String {
+        format!("{:?} {:?}", self.last_output(), self.link().robot().sonar)
     }
 }
 
