@@ -19,6 +19,9 @@
 //! 5. **Ready**: ENABLE 1, SONAR 1 (each optional), then SETV/SETA/SETRV/SETRA with the
 //!    working limits.
 //!
+//! Commands are not acknowledged, so the link confirms ENABLE and SONAR in the SIP's
+//! FLAGS and repeats them (every 500 ms at most) while the robot reports otherwise.
+//!
 //! While ready, VEL and RVEL go out when the application's setpoint changes and are
 //! refreshed every 500 ms; if nothing else was sent for 500 ms a PULSE goes out, so the
 //! robot's 2 s watchdog never fires. A setpoint the application has not renewed within
@@ -57,8 +60,9 @@ pub struct LinkConfig {
     /// Re-send the motion setpoints, or a PULSE if nothing else went out, this often.
     /// 500 ms (ARIA's state reflection refresh), well inside the 2 s watchdog.
     pub keepalive: Duration,
-    /// Declare the server lost after this long without a SIP. 1000 ms (ARIA uses 8 s;
-    /// spec §10.1 calls 1–2 s saner).
+    /// Declare the server lost after this long without a SIP. 2000 ms (ARIA uses 8 s;
+    /// spec §10.1 calls 1–2 s saner). Stopping on stale data is the Node's job and much
+    /// quicker; this only decides when to start the handshake again.
     pub sip_timeout: Duration,
     /// A motion setpoint not renewed for this long is stale and becomes a stop. 600 ms.
     pub command_timeout: Duration,
@@ -83,7 +87,7 @@ impl Default for LinkConfig {
             config_retry: Duration::from_millis(200),
             config_wait: Duration::from_millis(1000),
             keepalive: Duration::from_millis(500),
-            sip_timeout: Duration::from_millis(1000),
+            sip_timeout: Duration::from_millis(2000),
             command_timeout: Duration::from_millis(600),
             reconnect_delay: Some(Duration::from_millis(1000)),
             enable_motors: true,
@@ -333,6 +337,10 @@ pub struct Link {
     sent_vel: Option<(i16, Instant)>,
     sent_rot_vel: Option<(i16, Instant)>,
     last_tx: Option<Instant>,
+    /// The SIP whose FLAGS were last checked against what we asked for.
+    confirmed_at: Option<Instant>,
+    /// Do not repeat ENABLE / SONAR before this.
+    repeat_at: Option<Instant>,
 }
 
 impl Link {
@@ -354,6 +362,8 @@ impl Link {
             sent_vel: None,
             sent_rot_vel: None,
             last_tx: None,
+            confirmed_at: None,
+            repeat_at: None,
         }
     }
 
@@ -562,6 +572,8 @@ impl Link {
         self.robot = RobotState::new(self.cfg.fallback_model);
         self.sent_vel = None;
         self.sent_rot_vel = None;
+        self.confirmed_at = None;
+        self.repeat_at = None;
         self.set_state(State::Flushing {
             until: now + self.cfg.cycle + self.cfg.cycle,
         });
@@ -641,6 +653,8 @@ impl Link {
         self.queue(Command::SetRotAccel {
             accel_deg_s2: -clamp(l.rot_decel_deg_s2),
         });
+        // The first SIPs may predate ENABLE and SONAR; check their effect a cycle later.
+        self.repeat_at = Some(now + self.cfg.keepalive);
         self.stats.connects = self.stats.connects.wrapping_add(1);
         self.event(Event::Connected);
         info!("link: connected");
@@ -858,6 +872,30 @@ impl Link {
                 self.sent_rot_vel = Some((m.rot_vel_deg_s, now));
             }
         }
+        // Commands have no acknowledgement: confirm ENABLE and SONAR in the SIP's FLAGS
+        // and repeat them while the robot says otherwise (a lost or corrupted packet).
+        if self.robot.last_sip.is_some()
+            && self.robot.last_sip != self.confirmed_at
+            && self.repeat_at.is_none_or(|t| now >= t)
+        {
+            self.confirmed_at = self.robot.last_sip;
+            let f = self.robot.flags;
+            let mut repeated = false;
+            if self.cfg.enable_motors && !f.motors_enabled() && !f.estop_pressed() {
+                self.queue(Command::Enable(true));
+                repeated = true;
+            }
+            if self.cfg.enable_sonar && !f.sonar_enabled() {
+                self.queue(Command::Sonar {
+                    enable: true,
+                    array: 0,
+                });
+                repeated = true;
+            }
+            if repeated {
+                self.repeat_at = Some(now + self.cfg.keepalive);
+            }
+        }
         let last_tx = self.last_tx.unwrap_or(since).max(since);
         if self.tx.is_empty() && now.saturating_since(last_tx) >= self.cfg.keepalive {
             self.queue(Command::Pulse);
@@ -886,6 +924,8 @@ mod test {
         open: bool,
         /// Reply to SYNC0 with a SIP (already open from an earlier client).
         stale_open: bool,
+        /// Report the motors as disabled in the SIP.
+        motors_off: bool,
         next_sip: Instant,
         x: u16,
         /// Every command received, with its time.
@@ -900,6 +940,7 @@ mod test {
                 config: true,
                 open: false,
                 stale_open: false,
+                motors_off: false,
                 next_sip: Instant::ZERO,
                 x: 0,
                 log: Vec::new(),
@@ -912,7 +953,7 @@ mod test {
                 left_vel_mm_s: 100,
                 right_vel_mm_s: 100,
                 battery_dv: 128,
-                flags: Flags(0x1F),
+                flags: Flags(if self.motors_off { 0x1E } else { 0x1F }),
                 ..Sip::default()
             };
             sip.sonar
@@ -1288,14 +1329,14 @@ mod test {
         // The server resets: it stops sending SIPs and waits for SYNC0.
         srv.open = false;
         let lost_from = srv.log.len();
-        run(&mut link, &mut srv, 2000, 3200);
+        run(&mut link, &mut srv, 2000, 4200);
         assert_eq!(link.take_event(), Some(Event::Lost));
         assert!(
             srv.log[lost_from..]
                 .iter()
                 .any(|c| c.1 == emit(Command::SYNC0))
         );
-        run(&mut link, &mut srv, 3200, 5000);
+        run(&mut link, &mut srv, 4200, 6000);
         assert!(link.is_ready());
         assert_eq!(link.take_event(), Some(Event::Connected));
         // The old setpoint does not survive the reconnection.
@@ -1332,6 +1373,39 @@ mod test {
         );
         assert_eq!(link.state(), State::Idle);
         assert!(!srv.open);
+    }
+
+    #[test]
+    fn lost_enable_is_repeated_until_the_flags_confirm_it() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 1500);
+        assert!(link.is_ready());
+        // The robot reports motors off (say ENABLE was corrupted on the way).
+        srv.motors_off = true;
+        let from = srv.log.len();
+        run(&mut link, &mut srv, 1500, 3000);
+        let enables: Vec<u64> = srv.log[from..]
+            .iter()
+            .filter(|c| c.1 == emit(Command::Enable(true)))
+            .map(|c| c.0.as_millis())
+            .collect();
+        assert!((2..=4).contains(&enables.len()), "{enables:?}");
+        assert!(
+            enables.windows(2).all(|w| w[1] - w[0] >= 480),
+            "{enables:?}"
+        );
+        // Once the flags say on, no more.
+        srv.motors_off = false;
+        run(&mut link, &mut srv, 3000, 3700);
+        let from = srv.log.len();
+        run(&mut link, &mut srv, 3700, 6000);
+        assert!(
+            !srv.log[from..]
+                .iter()
+                .any(|c| c.1 == emit(Command::Enable(true)))
+        );
     }
 
     #[test]

@@ -170,8 +170,12 @@ pub struct Node<R: Real> {
     phase: Phase,
     fault: Option<Fault>,
     stopped: bool,
-    start_cos: R,
-    start_sin: R,
+    /// The world pose of the odometry origin: the start pose, and after a reconnection
+    /// (the controller zeroes its odometry on OPEN) the last pose before the link went.
+    origin: Pose<R>,
+    origin_cos: R,
+    origin_sin: R,
+    connects_seen: u32,
     pose: Option<Pose<R>>,
     driven_m: R,
     last_sip: Option<Instant>,
@@ -215,8 +219,14 @@ impl<R: Real> Node<R> {
             phase: Phase::Connecting,
             fault: None,
             stopped: false,
-            start_cos: th0.cos(),
-            start_sin: th0.sin(),
+            origin: Pose {
+                x_m: mm_to_m(cfg.start.x_mm),
+                y_m: mm_to_m(cfg.start.y_mm),
+                th_rad: th0,
+            },
+            origin_cos: th0.cos(),
+            origin_sin: th0.sin(),
+            connects_seen: 0,
             pose: None,
             driven_m: R::ZERO,
             last_sip: None,
@@ -532,14 +542,27 @@ impl<R: Real> Node<R> {
             None => R::from_milli(100),
         };
         self.last_tick = Some(now);
+        // A new connection restarts the controller's odometry at zero: re-anchor it at the
+        // last pose we had.
+        let connects = self.link.stats().connects;
+        if connects != self.connects_seen {
+            if let Some(p) = self.pose
+                && self.connects_seen > 0
+            {
+                self.origin = p;
+                self.origin_cos = p.th_rad.cos();
+                self.origin_sin = p.th_rad.sin();
+            }
+            self.connects_seen = connects;
+        }
         let r = self.link.robot();
-        // World pose: the start pose composed with the odometry pose.
+        // World pose: the origin composed with the odometry pose.
         let (ox, oy): (R, R) = (mm_to_m(r.pose.x_mm), mm_to_m(r.pose.y_mm));
         let th_odo = R::from_int(i32::from(r.pose.th_4096)) * R::PI / R::from_int(2048);
         let pose = Pose {
-            x_m: mm_to_m::<R>(self.cfg.start.x_mm) + self.start_cos * ox - self.start_sin * oy,
-            y_m: mm_to_m::<R>(self.cfg.start.y_mm) + self.start_sin * ox + self.start_cos * oy,
-            th_rad: (R::from_milli(self.cfg.start.th_mrad) + th_odo).wrap_angle(),
+            x_m: self.origin.x_m + self.origin_cos * ox - self.origin_sin * oy,
+            y_m: self.origin.y_m + self.origin_sin * ox + self.origin_cos * oy,
+            th_rad: (self.origin.th_rad + th_odo).wrap_angle(),
         };
         let vel: R = R::from_milli(i32::from(r.vel_mm_s));
         let stalled = r.stall_bumpers.stalled();
