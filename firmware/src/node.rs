@@ -111,7 +111,7 @@ impl NodeConfig {
             rot_vel_max_mrad_s: 1000,
             k_v_milli: 500,
             k_w_milli: 1500,
-            k_hand_milli: 300,
+            k_hand_milli: 150,
             arrive_mm: (40, 90),
             sip_max_age: Duration::from_millis(350),
             sonar_max_age: Duration::from_millis(1000),
@@ -185,6 +185,8 @@ pub struct Node<R: Real> {
     outbox: Deque<Message, 8>,
     last_output: Option<AvoidOutput<R>>,
     last_cmd: Twist<R>,
+    /// Hand mode: the hand reference the consensus moves (and neighbours receive).
+    hand_ref: Option<Point<R>>,
     stats: NodeStats,
     started: bool,
 }
@@ -236,6 +238,7 @@ impl<R: Real> Node<R> {
             outbox: Deque::new(),
             last_output: None,
             last_cmd: Twist::zero(),
+            hand_ref: None,
             stats: NodeStats::default(),
             started: false,
             cfg,
@@ -446,7 +449,7 @@ impl<R: Real> Node<R> {
             th_rad: R::from_milli(self.cfg.start.th_mrad),
         });
         let l = self.hand_m();
-        let h = hand_point(&pose, l);
+        let h = self.hand_ref.unwrap_or_else(|| hand_point(&pose, l));
         let pm = |x: R, y: R| PointMm {
             x_mm: x.to_milli(),
             y_mm: y.to_milli(),
@@ -658,6 +661,11 @@ impl<R: Real> Node<R> {
         };
         let l = self.hand_m();
         let h = hand_point(&pose, l);
+        // The consensus runs on a hand *reference* ĥ, a true single integrator (ḣ = u
+        // exactly, so the fleet's weighted mean is kept and the hands end where eq. 1
+        // says); the real hand tracks it through eq. 5 within the robot's limits.
+        // Neighbours broadcast their references.
+        let href = *self.hand_ref.get_or_insert(h);
         let k = R::from_milli(i32::from(self.cfg.k_hand_milli));
         let (mut ux, mut uy) = (R::ZERO, R::ZERO);
         let off =
@@ -675,26 +683,36 @@ impl<R: Real> Node<R> {
             };
             let (djx, djy) = off(j);
             let a: R = R::from_milli(i32::from(a));
-            ux = ux - a * (h.x_m - mm_to_m(s.hand_mm.x_mm) - (dix - djx));
-            uy = uy - a * (h.y_m - mm_to_m(s.hand_mm.y_mm) - (diy - djy));
+            ux = ux - a * (href.x_m - mm_to_m(s.hand_mm.x_mm) - (dix - djx));
+            uy = uy - a * (href.y_m - mm_to_m(s.hand_mm.y_mm) - (diy - djy));
         }
         self.fault = None;
         let u = Point {
             x_m: k * ux,
             y_m: k * uy,
         };
-        let speed = u.x_m.hypot(u.y_m);
-        // Arrived when the hand has (almost) nowhere left to go.
-        if self.arrival.update(speed / k.max(R::from_milli(1))) {
+        let href = Point {
+            x_m: href.x_m + u.x_m * dt,
+            y_m: href.y_m + u.y_m * dt,
+        };
+        self.hand_ref = Some(href);
+        // Track: feed-forward u plus a P term on the tracking error.
+        let (ex, ey) = (href.x_m - h.x_m, href.y_m - h.y_m);
+        let err = ex.hypot(ey);
+        let settled = u.x_m.hypot(u.y_m) < R::from_milli(5);
+        if self.arrival.update(err) && settled {
             self.phase = Phase::Arrived;
             return self.command(now, Twist::zero());
         }
         self.phase = Phase::Driving;
+        let track = Point {
+            x_m: u.x_m + ex,
+            y_m: u.y_m + ey,
+        };
         let t = saturate_hand(
-            hand_input_transform(pose.th_rad, u, l),
+            hand_input_transform(pose.th_rad, track, l),
             self.avoider.limits(),
         );
-        let _ = dt;
         self.command(now, t);
     }
 }

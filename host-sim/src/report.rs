@@ -70,22 +70,12 @@ pub struct Report {
 impl Report {
     /// Build the report of a finished run.
     pub fn of(sim: &Sim, wall_s: f64) -> Report {
-        let hand = sim
-            .scenario
-            .formation
-            .as_ref()
-            .filter(|f| f.mode == "hand")
-            .map(|f| f.hand_distance_m);
         let robots: Vec<RobotReport> = sim
             .robots
             .iter()
             .map(|r| {
-                let (x, y, th) = r.pose;
-                let p = match hand {
-                    Some(l) => [x + l * th.cos(), y + l * th.sin()],
-                    None => [x, y],
-                };
-                let err = (p[0] - r.goal[0]).hypot(p[1] - r.goal[1]);
+                let p = r.judged_point();
+                let err = r.goal_error_m();
                 RobotReport {
                     id: r.id,
                     model: r.model.subtype.to_string(),

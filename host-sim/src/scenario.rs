@@ -65,7 +65,7 @@ impl Default for ControllerCfg {
             rot_vel_max_rad_s: 1.0,
             k_v: 0.5,
             k_w: 1.5,
-            k_hand: 0.3,
+            k_hand: 0.15,
             fixed_point: true,
         }
     }

@@ -123,6 +123,25 @@ pub struct SimRobot {
     /// Contacts this robot was in.
     pub contacts: u32,
     in_contact: bool,
+    /// Hand mode: the hand distance L; the goal is then the hand point's.
+    pub hand_m: Option<f64>,
+}
+
+impl SimRobot {
+    /// The point judged against the goal: the centre, or the hand point in hand mode.
+    pub fn judged_point(&self) -> [f64; 2] {
+        let (x, y, th) = self.pose;
+        match self.hand_m {
+            Some(l) => [x + l * th.cos(), y + l * th.sin()],
+            None => [x, y],
+        }
+    }
+
+    /// Distance from the goal.
+    pub fn goal_error_m(&self) -> f64 {
+        let p = self.judged_point();
+        (p[0] - self.goal[0]).hypot(p[1] - self.goal[1])
+    }
 }
 
 /// A frame in flight.
@@ -325,6 +344,11 @@ impl Sim {
                 reached_at: None,
                 contacts: 0,
                 in_contact: false,
+                hand_m: scenario
+                    .formation
+                    .as_ref()
+                    .filter(|f| f.mode == "hand")
+                    .map(|f| f.hand_distance_m),
             });
         }
         let obstacles: Vec<Shape> = scenario
@@ -410,7 +434,7 @@ impl Sim {
     pub fn all_arrived(&self) -> bool {
         self.robots
             .iter()
-            .all(|r| r.brain.phase() == Phase::Arrived && dist(r.pose, r.goal) <= GOAL_TOL_M)
+            .all(|r| r.brain.phase() == Phase::Arrived && r.goal_error_m() <= GOAL_TOL_M)
     }
 
     /// Run to the end: all robots arrived or the time limit.
@@ -495,7 +519,7 @@ impl Sim {
         self.now_ms += STEP_MS;
         let t_s = self.now_ms as f64 / 1000.0;
         for r in &mut self.robots {
-            let d = dist(r.pose, r.goal);
+            let d = r.goal_error_m();
             if d <= GOAL_TOL_M {
                 r.reached_at.get_or_insert(t_s);
             } else {
@@ -694,8 +718,4 @@ impl Sim {
         }
         Some((best.clamp(0.1, 5.0) * 1000.0).round() as u16)
     }
-}
-
-fn dist(p: (f64, f64, f64), g: [f64; 2]) -> f64 {
-    (p.0 - g[0]).hypot(p.1 - g[1])
 }
