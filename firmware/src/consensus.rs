@@ -505,6 +505,8 @@ impl Agreement {
     /// Return the next message to broadcast now, if any: the latest round when it is new
     /// or due again, else an old round value a lagging out-neighbour is waiting for.
     pub fn poll_message(&mut self, now: Instant) -> Option<ConsensusGoal> {
+        // A robot with no in-neighbours (a root) advances without any message.
+        self.advance();
         if self.fresh || now >= self.broadcast_at {
             self.fresh = false;
             self.broadcast_at = now + REBROADCAST;

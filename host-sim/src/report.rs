@@ -371,7 +371,8 @@ pub fn speeds_svg(sim: &Sim) -> String {
         2.0 * panel_h + 60.0
     );
     let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let panels: [(&str, f64, fn(&crate::sim::Sample) -> f64); 2] = [
+    type Panel = (&'static str, f64, fn(&crate::sim::Sample) -> f64);
+    let panels: [Panel; 2] = [
         ("v (m/s)", 0.0, |p| p.v_m_s),
         ("ω (rad/s)", panel_h + 30.0, |p| p.w_rad_s),
     ];

@@ -42,8 +42,6 @@ pub trait Brain {
     fn command(&self) -> (f64, f64);
     /// FO of the last avoidance step.
     fn front(&self) -> f64;
-    /// The last avoidance step, for debugging.
-    fn debug(&self) -> String;
 }
 
 impl<R: Real> Brain for Node<R> {
@@ -71,9 +69,6 @@ impl<R: Real> Brain for Node<R> {
     }
     fn front(&self) -> f64 {
         self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
-    }
-    fn debug(&self) -> String {
-        format!("{:?} {:?}", self.last_output(), self.link().robot().sonar)
     }
 }
 
@@ -444,7 +439,7 @@ impl Sim {
         let mut done_since: Option<u64> = None;
         while self.now_ms < limit_ms {
             self.step();
-            if self.now_ms % 1000 == 0 {
+            if self.now_ms.is_multiple_of(1000) {
                 progress(self.now_ms as f64 / limit_ms as f64);
             }
             if self.all_arrived() {
@@ -525,7 +520,7 @@ impl Sim {
             } else {
                 r.reached_at = None;
             }
-            if self.now_ms % SAMPLE_MS == 0 {
+            if self.now_ms.is_multiple_of(SAMPLE_MS) {
                 let (v, w) = r.pioneer.velocity();
                 r.trace.push(Sample {
                     t_s,

@@ -1,0 +1,198 @@
+//! A firmware Node against one simulated Pioneer, byte for byte: stale inputs stop the
+//! robot within one tick, a stall is a fault, the operator's mission and fleet stop arrive
+//! over authenticated radio frames.
+#![allow(missing_docs)]
+
+use firmware::math::Fx;
+use firmware::node::{Fault, Node, NodeConfig, WorldPose};
+use firmware::time::Instant;
+use firmware::wire::{Command, Receiver};
+use host_sim::arcos::{OdometryNoise, SimPioneer};
+use host_sim::sim::{SIM_KEY, mission};
+use protocol::{Endpoint, FleetCommand, MAX_FRAME_LEN, Message, OPERATOR_ID, Phase, PointMm};
+
+struct Bench {
+    node: Node<Fx>,
+    pioneer: SimPioneer,
+    t: u64,
+    /// Deliver SIPs to the node.
+    line_up: bool,
+    /// Commands the Pioneer received, with time.
+    sent: Vec<(u64, Vec<u8>)>,
+    rx: Receiver,
+}
+
+impl Bench {
+    fn new(cfg: NodeConfig) -> Self {
+        Bench {
+            node: Node::new(cfg),
+            pioneer: SimPioneer::new(
+                &firmware::model::P3DX_SH,
+                "bench",
+                OdometryNoise::default(),
+                1,
+            ),
+            t: 0,
+            line_up: true,
+            sent: Vec::new(),
+            rx: Receiver::new(),
+        }
+    }
+
+    fn step(&mut self) {
+        let now = Instant::from_millis(self.t);
+        let mut buf = [0u8; 512];
+        let n = self.node.poll_aria(now, &mut buf);
+        self.pioneer.receive(now, &buf[..n]);
+        let mut rest = &buf[..n];
+        while !rest.is_empty() {
+            let k = self.rx.feed(rest);
+            rest = &rest[k..];
+            while let Some(f) = self.rx.poll() {
+                self.sent.push((self.t, f.as_bytes().to_vec()));
+            }
+        }
+        let (v, w) = self.pioneer.step(now, 0.01);
+        self.pioneer.integrate_odometry(v, w, 0.01);
+        for d in self.pioneer.sonar_due(now) {
+            self.pioneer.record_sonar(d, 5000);
+        }
+        self.pioneer.poll_sip(now);
+        let out = self.pioneer.take_output();
+        if self.line_up {
+            self.node.handle_aria(now, &out);
+        }
+        while self.node.poll_radio(now, &mut buf).is_some() {}
+        self.t += 10;
+    }
+
+    fn run_until(&mut self, t: u64) {
+        while self.t < t {
+            self.step();
+        }
+    }
+
+    fn commands_after(&self, t: u64) -> Vec<(u64, Vec<u8>)> {
+        self.sent.iter().filter(|c| c.0 >= t).cloned().collect()
+    }
+}
+
+fn cfg_with_goal() -> NodeConfig {
+    let mut cfg = NodeConfig::new(1, WorldPose::default(), SIM_KEY);
+    cfg.goal = Some(PointMm {
+        x_mm: 4000,
+        y_mm: 0,
+    });
+    cfg
+}
+
+fn vel(cmd: Command<'_>) -> Vec<u8> {
+    let mut b = [0u8; 16];
+    let n = cmd.emit(&mut b).unwrap();
+    b[..n].to_vec()
+}
+
+#[test]
+fn stale_sips_stop_the_robot_within_one_tick() {
+    let mut b = Bench::new(cfg_with_goal());
+    b.run_until(3000);
+    assert_eq!(b.node.phase(), Phase::Driving);
+    assert!(
+        b.pioneer.velocity().0 > 0.2,
+        "driving at {:?}",
+        b.pioneer.velocity()
+    );
+    // The serial line to the firmware goes quiet.
+    b.line_up = false;
+    let cut = b.t;
+    let limit = cut + 350 + 10;
+    while b.node.phase() != Phase::Fault && b.t <= limit + 100 {
+        b.step();
+    }
+    assert_eq!(b.node.fault(), Some(Fault::StaleSip));
+    assert!(b.t <= limit, "fault after {} ms", b.t - cut);
+    // The stop went out in that same call.
+    let stop_at = b
+        .commands_after(cut)
+        .iter()
+        .find(|c| c.1 == vel(Command::Vel { vel_mm_s: 0 }))
+        .map(|c| c.0);
+    assert!(stop_at.is_some_and(|t| t <= b.t), "VEL 0 at {stop_at:?}");
+    b.run_until(b.t + 1500);
+    assert_eq!(b.pioneer.velocity().0, 0.0);
+    // The line comes back: the robot drives on.
+    b.line_up = true;
+    b.run_until(b.t + 3000);
+    assert!(
+        matches!(b.node.phase(), Phase::Driving | Phase::Arrived),
+        "{:?}",
+        b.node.phase()
+    );
+    assert!(b.pioneer.velocity().0 > 0.0 || b.node.phase() == Phase::Arrived);
+}
+
+#[test]
+fn a_stall_is_a_fault_that_stops() {
+    let mut b = Bench::new(cfg_with_goal());
+    b.run_until(3000);
+    b.pioneer.stalled = true;
+    b.run_until(3300);
+    assert_eq!(b.node.fault(), Some(Fault::Stall));
+    assert!(
+        b.commands_after(3000)
+            .iter()
+            .any(|c| c.1 == vel(Command::Vel { vel_mm_s: 0 }))
+    );
+}
+
+#[test]
+fn mission_and_fleet_stop_from_the_operator() {
+    // No goal and no mission at boot: the robot waits for the operator.
+    let mut s = host_sim::scenario::Scenario::load("rendezvous").unwrap();
+    s.robots.truncate(1);
+    s.formation.as_mut().unwrap().offsets.truncate(1);
+    let m = mission(&s).unwrap();
+    let mut b = Bench::new(NodeConfig::new(1, WorldPose::default(), SIM_KEY));
+    b.run_until(2000);
+    assert_eq!(b.node.goal(), None);
+    assert_eq!(b.pioneer.velocity().0, 0.0);
+    let mut op = Endpoint::new(SIM_KEY, OPERATOR_ID, 0);
+    let mut frame = [0u8; MAX_FRAME_LEN];
+    // A mission from someone who is not the operator is ignored.
+    let mut impostor = Endpoint::new(SIM_KEY, 9, 0);
+    let n = impostor.seal(&Message::Mission(m), &mut frame).unwrap();
+    b.node.handle_radio(Instant::from_millis(b.t), &frame[..n]);
+    b.run_until(3000);
+    assert_eq!(b.node.goal(), None);
+    // A forged frame (wrong key) is refused.
+    let mut forger = Endpoint::new(protocol::Key([1; 32]), OPERATOR_ID, 0);
+    let n = forger.seal(&Message::Mission(m), &mut frame).unwrap();
+    b.node.handle_radio(Instant::from_millis(b.t), &frame[..n]);
+    assert!(b.node.stats().frames_refused >= 1);
+    assert_eq!(b.node.goal(), None);
+    // The operator's mission: a one-robot formation agrees at once on its own start.
+    let n = op.seal(&Message::Mission(m), &mut frame).unwrap();
+    b.node.handle_radio(Instant::from_millis(b.t), &frame[..n]);
+    b.run_until(4000);
+    assert_eq!(
+        b.node.goal(),
+        Some(PointMm { x_mm: 0, y_mm: 0 }),
+        "{:?} {:?} {:?}",
+        b.node.fault(),
+        b.node.agreement().map(|a| a.round()),
+        b.node.stats()
+    );
+    // Fleet-wide stop: E_STOP goes out and the robot stays stopped.
+    let n = op
+        .seal(&Message::FleetCommand(FleetCommand::StopAll), &mut frame)
+        .unwrap();
+    let t = b.t;
+    b.node.handle_radio(Instant::from_millis(t), &frame[..n]);
+    b.run_until(t + 500);
+    assert_eq!(b.node.phase(), Phase::Stopped);
+    assert!(
+        b.commands_after(t)
+            .iter()
+            .any(|c| c.1 == vel(Command::EStop))
+    );
+}
