@@ -302,6 +302,11 @@ pub fn circle_swap(n: usize, radius_m: f64, time_limit_s: f64) -> Scenario {
         formation: None,
         obstacles: Vec::new(),
         noise: Noise::default(),
-        radio: RadioCfg::default(),
+        // Neighbours within 10 m hear each other: the fleet's radio traffic grows with N,
+        // not N².
+        radio: RadioCfg {
+            range_m: 10.0,
+            ..RadioCfg::default()
+        },
     }
 }

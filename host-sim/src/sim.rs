@@ -393,6 +393,10 @@ impl Sim {
             serial_faults: 0,
             robot_grid: Grid::new(2.0),
         })
+        .map(|mut sim: Sim| {
+            sim.rebuild_robot_grid();
+            sim
+        })
     }
 
     /// Return the obstacles' shapes.
@@ -540,7 +544,16 @@ impl Sim {
         self.radio_sent += 1;
         let cfg = self.scenario.radio.clone();
         let p = self.robots[from].pose;
-        for to in 0..self.robots.len() {
+        // With a range, only robots the grid puts near enough are candidates.
+        let candidates: Vec<usize> = if cfg.range_m > 0.0 {
+            let mut near = Vec::new();
+            self.robot_grid
+                .query(V2::new(p.0, p.1), cfg.range_m, &mut near);
+            near
+        } else {
+            (0..self.robots.len()).collect()
+        };
+        for to in candidates {
             if to == from {
                 continue;
             }
@@ -579,14 +592,18 @@ impl Sim {
         footprint(self.robots[i].model, pose.0, pose.1, pose.2)
     }
 
-    fn physics(&mut self, now: Instant, dt: f64) {
-        let n = self.robots.len();
+    fn rebuild_robot_grid(&mut self) {
         self.robot_grid.clear();
-        for i in 0..n {
+        for i in 0..self.robots.len() {
             let p = self.robots[i].pose;
             let (c, r) = self.shape_of(i, p).bound();
             self.robot_grid.insert(i, c, r + 0.6);
         }
+    }
+
+    fn physics(&mut self, now: Instant, dt: f64) {
+        let n = self.robots.len();
+        self.rebuild_robot_grid();
         let mut proposals = Vec::with_capacity(n);
         for i in 0..n {
             let (v, w) = self.robots[i].pioneer.step(now, dt);

@@ -1,0 +1,69 @@
+//! Simulation speed: case 3 to the end, and circle swaps of 10, 100 and 1000 robots for a
+//! fixed stretch of simulated time. Prints the real-time factor and the wall-clock cost
+//! per robot-tick (one robot, one 10 ms step: firmware, controller, sonar, physics).
+//! `cargo bench -p host-sim --bench sim_speed`
+#![allow(missing_docs)]
+
+use std::time::Instant;
+
+use host_sim::report::Report;
+use host_sim::scenario::{Scenario, circle_swap};
+use host_sim::sim::{STEP_MS, Sim};
+
+fn measure(label: &str, scenario: Scenario, sim_s: Option<f64>) {
+    let n = scenario.robots.len();
+    let mut sim = Sim::new(scenario, 1).unwrap();
+    let wall = Instant::now();
+    match sim_s {
+        None => sim.run(|_| {}),
+        Some(s) => {
+            while (sim.now_ms as f64) < s * 1000.0 {
+                sim.step();
+            }
+        }
+    }
+    let w = wall.elapsed().as_secs_f64();
+    let sim_t = sim.now_ms as f64 / 1000.0;
+    let robot_ticks = n as f64 * sim.now_ms as f64 / STEP_MS as f64;
+    let r = Report::of(&sim, w);
+    println!(
+        "{label:<28} robots {n:>5}  simulated {sim_t:>6.1} s  wall {w:>7.3} s  {:>8.0}x real time  {:>7.2} µs per robot-tick  collisions {}  {}",
+        sim_t / w,
+        w * 1e6 / robot_ticks,
+        r.collisions,
+        if sim_s.is_none() {
+            format!("success {}", r.success)
+        } else {
+            String::new()
+        },
+    );
+}
+
+fn main() {
+    // `cargo bench` passes --bench; nothing else to parse.
+    measure("case3 (to the end)", Scenario::load("case3").unwrap(), None);
+    let ideal = |r: f64| 2.0 * r / 0.4;
+    let s10 = circle_swap(10, 3.0, 120.0);
+    let mut sim = Sim::new(s10.clone(), 1).unwrap();
+    sim.run(|_| {});
+    let rep = Report::of(&sim, 1.0);
+    println!(
+        "circle10 full run: success {}, collisions {}, makespan {:?} s = {:.2} x the straight-line ideal {:.1} s",
+        rep.success,
+        rep.collisions,
+        rep.makespan_s,
+        rep.makespan_s.unwrap_or(f64::NAN) / ideal(3.0),
+        ideal(3.0)
+    );
+    measure("circle swap, 10 robots", s10, Some(30.0));
+    measure(
+        "circle swap, 100 robots",
+        circle_swap(100, 20.0, 300.0),
+        Some(20.0),
+    );
+    measure(
+        "circle swap, 1000 robots",
+        circle_swap(1000, 191.0, 1000.0),
+        Some(10.0),
+    );
+}
