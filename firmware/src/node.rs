@@ -184,6 +184,7 @@ pub struct Node<R: Real> {
     next_state: Instant,
     outbox: Deque<Message, 8>,
     last_output: Option<AvoidOutput<R>>,
+    last_input: Option<AvoidInput<R>>,
     last_cmd: Twist<R>,
     /// Hand mode: the hand reference the consensus moves (and neighbours receive).
     hand_ref: Option<Point<R>>,
@@ -237,6 +238,7 @@ impl<R: Real> Node<R> {
             next_state: Instant::ZERO,
             outbox: Deque::new(),
             last_output: None,
+            last_input: None,
             last_cmd: Twist::zero(),
             hand_ref: None,
             stats: NodeStats::default(),
@@ -298,6 +300,11 @@ impl<R: Real> Node<R> {
     /// Return the last avoidance step's breakdown.
     pub const fn last_output(&self) -> Option<&AvoidOutput<R>> {
         self.last_output.as_ref()
+    }
+
+    /// Return the last avoidance step's input (for recording and replay).
+    pub const fn last_input(&self) -> Option<&AvoidInput<R>> {
+        self.last_input.as_ref()
     }
 
     /// Return the last command sent to the link.
@@ -626,13 +633,15 @@ impl<R: Real> Node<R> {
             self.limiter.reset(Twist::zero());
             return self.command(now, Twist::zero());
         }
-        let out = self.avoider.step(&AvoidInput {
+        let input = AvoidInput {
             pose,
             goal,
             vel_m_s: vel,
             range_m: ranges,
             driven_m: self.driven_m,
-        });
+        };
+        let out = self.avoider.step(&input);
+        self.last_input = Some(input);
         self.phase = if out.avoiding() {
             Phase::Avoiding
         } else {

@@ -42,6 +42,18 @@ pub trait Brain {
     fn command(&self) -> (f64, f64);
     /// FO of the last avoidance step.
     fn front(&self) -> f64;
+    /// The last avoidance input as plain numbers: x, y, θ, goal x, goal y, speed,
+    /// driven (m, rad, m/s), and the 16 ranges (m).
+    fn recorded_input(&self) -> Option<RecordedInput>;
+}
+
+/// An avoidance input recorded from a run, in plain numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordedInput {
+    /// x, y, θ, goal x, goal y, speed, driven.
+    pub scalars: [f64; 7],
+    /// Sonar ranges, m (`None` = stale).
+    pub ranges: [Option<f64>; 16],
 }
 
 impl<R: Real> Brain for Node<R> {
@@ -69,6 +81,20 @@ impl<R: Real> Brain for Node<R> {
     }
     fn front(&self) -> f64 {
         self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
+    }
+    fn recorded_input(&self) -> Option<RecordedInput> {
+        self.last_input().map(|i| RecordedInput {
+            scalars: [
+                i.pose.x_m.to_f64(),
+                i.pose.y_m.to_f64(),
+                i.pose.th_rad.to_f64(),
+                i.goal.x_m.to_f64(),
+                i.goal.y_m.to_f64(),
+                i.vel_m_s.to_f64(),
+                i.driven_m.to_f64(),
+            ],
+            ranges: i.range_m.map(|r| r.map(Real::to_f64)),
+        })
     }
 }
 
