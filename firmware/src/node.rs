@@ -202,12 +202,7 @@ impl<R: Real> Node<R> {
         let model = cfg.link.fallback_model;
         let th0: R = R::from_milli(cfg.start.th_mrad);
         let radio = Endpoint::new(cfg.key.clone(), cfg.id, cfg.epoch);
-        let lim = Self::limits_for(&cfg, model);
-        let gains = Gains {
-            k_v: R::from_milli(i32::from(cfg.k_v_milli)),
-            k_w: R::from_milli(i32::from(cfg.k_w_milli)),
-        };
-        let avoider = Avoider::new(model, AvoidConfig::paper(cfg.id), gains, lim);
+        let avoider = Self::avoider_for(&cfg, model, cfg.mission.as_ref());
         let (tin, tout) = cfg.arrive_mm;
         Node {
             link: Link::new(cfg.link),
@@ -247,12 +242,48 @@ impl<R: Real> Node<R> {
         }
     }
 
-    fn limits_for(cfg: &NodeConfig, model: &RobotModel) -> Limits<R> {
+    /// The avoider for this robot: gains and operating limits from the mission where it
+    /// gives them (non-zero), else from the configuration; never above the model's.
+    fn avoider_for(
+        cfg: &NodeConfig,
+        model: &'static RobotModel,
+        mission: Option<&Mission>,
+    ) -> Avoider<R> {
+        let slot = mission.and_then(|m| m.slot_of(cfg.id).map(|s| (m, s)));
+        let pick =
+            |mission_v: Option<u16>, cfg_v: u16| mission_v.filter(|&v| v > 0).unwrap_or(cfg_v);
+        let (kv, kw) = match slot {
+            Some((m, s)) => (
+                pick(Some(m.gains[s].k_v_milli), cfg.k_v_milli),
+                pick(Some(m.gains[s].k_w_milli), cfg.k_w_milli),
+            ),
+            None => (cfg.k_v_milli, cfg.k_w_milli),
+        };
+        let v =
+            pick(mission.map(|m| m.max_vel_mm_s), cfg.vel_max_mm_s).min(cfg.vel_max_mm_s.max(1));
+        let w = pick(
+            mission.map(|m| m.max_rot_vel_mrad_s),
+            cfg.rot_vel_max_mrad_s,
+        )
+        .min(cfg.rot_vel_max_mrad_s.max(1));
+        let gains = Gains {
+            k_v: R::from_milli(i32::from(kv)),
+            k_w: R::from_milli(i32::from(kw)),
+        };
+        Avoider::new(
+            model,
+            AvoidConfig::paper(cfg.id),
+            gains,
+            Self::limits_for(v, w, model),
+        )
+    }
+
+    fn limits_for(vel_max_mm_s: u16, rot_vel_max_mrad_s: u16, model: &RobotModel) -> Limits<R> {
         let l = model.limits;
-        let v = cfg.vel_max_mm_s.min(l.trans_vel_max_mm_s);
+        let v = vel_max_mm_s.min(l.trans_vel_max_mm_s);
         // deg/s → mrad/s: × 17.453.
         let w_model = (u32::from(l.rot_vel_max_deg_s) * 17_453 / 1000) as i32;
-        let w = i32::from(cfg.rot_vel_max_mrad_s).min(w_model);
+        let w = i32::from(rot_vel_max_mrad_s).min(w_model);
         let rot_acc = (u32::from(l.rot_accel_deg_s2) * 17_453 / 1000) as i32;
         Limits {
             vel_max_m_s: R::from_milli(i32::from(v)),
@@ -351,7 +382,7 @@ impl<R: Real> Node<R> {
                     self.agreement = None;
                     self.goal = None;
                     self.arrival = Arrival::new(self.arrival.tol_in_m, self.arrival.tol_out_m);
-                    self.avoider.reset();
+                    self.avoider = Self::avoider_for(&self.cfg, self.model, Some(&m));
                     self.start_agreement(now);
                 }
             }

@@ -62,6 +62,20 @@ enum GenKind {
         #[arg(long)]
         radius: Option<f64>,
     },
+    /// N robots with random starts and goals in a walled room with random boxes.
+    Room {
+        /// Number of robots.
+        n: usize,
+        /// Number of boxes.
+        #[arg(long, default_value_t = 4)]
+        boxes: usize,
+        /// Room side, m.
+        #[arg(long, default_value_t = 10.0)]
+        size: f64,
+        /// Seed of the layout.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 #[derive(Subcommand)]
@@ -172,6 +186,20 @@ fn main() -> ExitCode {
             // Room for everyone: circumference ≥ 1.2 m per robot.
             let r = radius.unwrap_or((n as f64 * 1.2 / std::f64::consts::TAU).max(3.0));
             let sc = scenario::circle_swap(n, r, 60.0 + 2.0 * r / 0.4 * 1.5);
+            toml::to_string(&sc)
+                .map(|t| print!("{t}"))
+                .map_err(|e| e.to_string())
+        }
+        Cmd::Gen {
+            kind:
+                GenKind::Room {
+                    n,
+                    boxes,
+                    size,
+                    seed,
+                },
+        } => {
+            let sc = scenario::random_room(n, boxes, size, seed);
             toml::to_string(&sc)
                 .map(|t| print!("{t}"))
                 .map_err(|e| e.to_string())

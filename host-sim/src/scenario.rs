@@ -168,6 +168,9 @@ pub struct Noise {
     pub serial_corrupt: f64,
     /// Probability a serial byte is dropped (either direction).
     pub serial_drop: f64,
+    /// Skid-steer slip of the P3-AT: its body turns this fraction less than its wheels
+    /// (and its odometry) say.
+    pub skid_slip: f64,
 }
 
 /// The radio.
@@ -306,6 +309,99 @@ pub fn circle_swap(n: usize, radius_m: f64, time_limit_s: f64) -> Scenario {
         // not N².
         radio: RadioCfg {
             range_m: 10.0,
+            ..RadioCfg::default()
+        },
+    }
+}
+
+/// A random room: walls around a `size_m` square, `boxes` random boxes, and `n` P3-DX /
+/// P3-AT robots with random starts and goals at least 1 m from everything else. The
+/// same seed gives the same room.
+pub fn random_room(n: usize, boxes: usize, size_m: f64, seed: u64) -> Scenario {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let h = size_m / 2.0;
+    let mut obstacles = vec![
+        Obstacle::Wall {
+            from: [-h, -h],
+            to: [h, -h],
+        },
+        Obstacle::Wall {
+            from: [h, -h],
+            to: [h, h],
+        },
+        Obstacle::Wall {
+            from: [h, h],
+            to: [-h, h],
+        },
+        Obstacle::Wall {
+            from: [-h, h],
+            to: [-h, -h],
+        },
+    ];
+    let mut taken: Vec<([f64; 2], f64)> = Vec::new();
+    let free = |p: [f64; 2], r: f64, taken: &[([f64; 2], f64)]| {
+        p[0].abs() < h - r - 0.5
+            && p[1].abs() < h - r - 0.5
+            && taken
+                .iter()
+                .all(|(q, rq)| (p[0] - q[0]).hypot(p[1] - q[1]) > r + rq + 0.6)
+    };
+    let place = |r: f64, taken: &mut Vec<([f64; 2], f64)>, rng: &mut rand_chacha::ChaCha8Rng| {
+        for _ in 0..10_000 {
+            let p = [rng.gen_range(-h..h), rng.gen_range(-h..h)];
+            if free(p, r, taken) {
+                taken.push((p, r));
+                return Some(p);
+            }
+        }
+        None
+    };
+    for _ in 0..boxes {
+        let (w, d): (f64, f64) = (rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.0));
+        if let Some(c) = place(0.5 * w.hypot(d), &mut taken, &mut rng) {
+            obstacles.push(Obstacle::Box {
+                center: c,
+                size: [w, d],
+                angle_deg: rng.gen_range(0.0..90.0),
+            });
+        }
+    }
+    let mut robots = Vec::new();
+    for i in 0..n {
+        let Some(s) = place(0.4, &mut taken, &mut rng) else {
+            break;
+        };
+        robots.push(RobotCfg {
+            id: ((i % 255) + 1) as u8,
+            model: if i % 3 == 2 { "p3at-sh" } else { "p3dx-sh" }.into(),
+            start: [s[0], s[1], rng.gen_range(-180.0..180.0)],
+            goal: None,
+            front_sonar_only: false,
+        });
+    }
+    // Goals: free of obstacles and of each other (not of the starts: robots leave them).
+    let mut goal_taken: Vec<([f64; 2], f64)> = taken[..taken.len() - robots.len()].to_vec();
+    for r in &mut robots {
+        if let Some(g) = place(0.4, &mut goal_taken, &mut rng) {
+            r.goal = Some(g);
+        }
+    }
+    robots.retain(|r| r.goal.is_some());
+    Scenario {
+        name: format!("room{n}-{seed}"),
+        description: format!(
+            "{n} robots in a random {size_m} m room with {boxes} boxes (seed {seed})"
+        ),
+        time_limit_s: 60.0 + 2.5 * size_m / 0.4,
+        seed,
+        controller: ControllerCfg::default(),
+        robots,
+        formation: None,
+        obstacles,
+        noise: Noise::default(),
+        radio: RadioCfg {
+            range_m: 15.0,
             ..RadioCfg::default()
         },
     }

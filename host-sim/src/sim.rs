@@ -631,8 +631,15 @@ impl Sim {
         let n = self.robots.len();
         self.rebuild_robot_grid();
         let mut proposals = Vec::with_capacity(n);
+        let slip = self.scenario.noise.skid_slip;
         for i in 0..n {
-            let (v, w) = self.robots[i].pioneer.step(now, dt);
+            let (v, w_wheels) = self.robots[i].pioneer.step(now, dt);
+            // A skid-steered P3-AT turns less than its wheels say.
+            let w = if self.robots[i].model.kind == firmware::model::Kind::P3at {
+                w_wheels * (1.0 - slip)
+            } else {
+                w_wheels
+            };
             let (x, y, th) = self.robots[i].pose;
             let mid = th + w * dt / 2.0;
             proposals.push((
@@ -642,7 +649,7 @@ impl Sim {
                     crate::arcos::wrap(th + w * dt),
                 ),
                 v,
-                w,
+                w_wheels,
             ));
         }
         let mut near = Vec::new();
