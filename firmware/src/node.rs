@@ -90,7 +90,8 @@ pub struct NodeConfig {
     pub sonar_max_age: Duration,
     /// A neighbour state older than this is ignored (hand mode stops without it).
     pub neighbour_max_age: Duration,
-    /// Broadcast our neighbour state this often.
+    /// Broadcast our neighbour state this often (hand mode needs it fast; goal mode only
+    /// keeps the fleet informed: the controller avoids by sonar).
     pub state_period: Duration,
 }
 

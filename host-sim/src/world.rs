@@ -251,11 +251,16 @@ pub fn footprint(model: &firmware::model::RobotModel, x: f64, y: f64, th: f64) -
 }
 
 /// A uniform grid over bounding circles, rebuilt each step: neighbour queries cost about
-/// the number of nearby things, not all pairs.
+/// the number of nearby things, not all pairs. Each item sits in the cell of its centre;
+/// queries widen by the largest radius inserted, so nothing is listed twice.
 #[derive(Debug, Clone, Default)]
 pub struct Grid {
     cell_m: f64,
-    cells: std::collections::HashMap<(i32, i32), Vec<usize>>,
+    origin: (i32, i32),
+    size: (i32, i32),
+    cells: Vec<Vec<usize>>,
+    items: Vec<(usize, V2, f64)>,
+    max_r: f64,
 }
 
 impl Grid {
@@ -263,7 +268,7 @@ impl Grid {
     pub fn new(cell_m: f64) -> Self {
         Grid {
             cell_m,
-            cells: std::collections::HashMap::new(),
+            ..Grid::default()
         }
     }
 
@@ -276,36 +281,69 @@ impl Grid {
 
     /// Forget everything.
     pub fn clear(&mut self) {
-        for v in self.cells.values_mut() {
-            v.clear();
+        self.items.clear();
+        self.max_r = 0.0;
+        for c in &mut self.cells {
+            c.clear();
         }
     }
 
     /// Insert item `i` with bounding circle `(c, r)`.
     pub fn insert(&mut self, i: usize, c: V2, r: f64) {
-        let (x0, y0) = self.key(c.x - r, c.y - r);
-        let (x1, y1) = self.key(c.x + r, c.y + r);
-        for gx in x0..=x1 {
-            for gy in y0..=y1 {
-                self.cells.entry((gx, gy)).or_default().push(i);
-            }
+        self.items.push((i, c, r));
+        self.max_r = self.max_r.max(r);
+        let (gx, gy) = self.key(c.x, c.y);
+        let (ox, oy) = self.origin;
+        let (w, h) = self.size;
+        if gx >= ox && gy >= oy && gx < ox + w && gy < oy + h && !self.cells.is_empty() {
+            self.cells[((gy - oy) * w + (gx - ox)) as usize].push(i);
+        } else {
+            self.rebuild();
         }
     }
 
-    /// Items whose cells meet the disc `(c, r)` (deduplicated, ascending).
+    /// Re-lay the cells over the bounding box of all items.
+    fn rebuild(&mut self) {
+        let keys: Vec<(i32, i32)> = self
+            .items
+            .iter()
+            .map(|(_, c, _)| self.key(c.x, c.y))
+            .collect();
+        let (x0, x1) = keys
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), k| (a.min(k.0), b.max(k.0)));
+        let (y0, y1) = keys
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), k| (a.min(k.1), b.max(k.1)));
+        // Some slack so a moving fleet does not re-lay every step.
+        self.origin = (x0 - 4, y0 - 4);
+        self.size = (x1 - x0 + 9, y1 - y0 + 9);
+        let n = (self.size.0 * self.size.1) as usize;
+        self.cells.iter_mut().for_each(Vec::clear);
+        self.cells.resize_with(n, Vec::new);
+        for (k, &(i, _, _)) in keys.iter().zip(&self.items) {
+            let idx = ((k.1 - self.origin.1) * self.size.0 + (k.0 - self.origin.0)) as usize;
+            self.cells[idx].push(i);
+        }
+    }
+
+    /// Items whose bounding circles may meet the disc `(c, r)` (ascending, no repeats).
     pub fn query(&self, c: V2, r: f64, out: &mut Vec<usize>) {
         out.clear();
+        if self.cells.is_empty() {
+            return;
+        }
+        let r = r + self.max_r;
+        let (ox, oy) = self.origin;
+        let (w, h) = self.size;
         let (x0, y0) = self.key(c.x - r, c.y - r);
         let (x1, y1) = self.key(c.x + r, c.y + r);
-        for gx in x0..=x1 {
-            for gy in y0..=y1 {
-                if let Some(v) = self.cells.get(&(gx, gy)) {
-                    out.extend_from_slice(v);
-                }
+        for gy in y0.max(oy)..=y1.min(oy + h - 1) {
+            for gx in x0.max(ox)..=x1.min(ox + w - 1) {
+                out.extend_from_slice(&self.cells[((gy - oy) * w + (gx - ox)) as usize]);
             }
         }
         out.sort_unstable();
-        out.dedup();
     }
 }
 

@@ -85,31 +85,58 @@ impl Header {
     }
 }
 
-/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection).
+/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection), table-driven.
 pub fn crc16(bytes: &[u8]) -> u16 {
     let mut crc: u16 = 0xFFFF;
     for &b in bytes {
-        crc ^= u16::from(b) << 8;
-        for _ in 0..8 {
+        crc = (crc << 8) ^ CRC_TABLE[usize::from((crc >> 8) as u8 ^ b)];
+    }
+    crc
+}
+
+/// The CRC of each byte value, computed at compile time (512 bytes of flash).
+const CRC_TABLE: [u16; 256] = {
+    let mut t = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = (i as u16) << 8;
+        let mut k = 0;
+        while k < 8 {
             crc = if crc & 0x8000 != 0 {
                 (crc << 1) ^ 0x1021
             } else {
                 crc << 1
             };
+            k += 1;
         }
+        t[i] = crc;
+        i += 1;
     }
-    crc
+    t
+};
+
+/// The keyed MAC, initialised once: keying BLAKE2s costs a whole compression, so an
+/// endpoint keeps the keyed state and clones it per frame.
+#[derive(Clone)]
+struct Keyed(Option<Blake2sMac<U16>>);
+
+impl Keyed {
+    fn new(key: &Key) -> Self {
+        // The key is 32 bytes and the personalisation 8: both within BLAKE2s limits, so
+        // construction cannot fail; if it did, every tag would be refused.
+        Keyed(Blake2sMac::<U16>::new_with_salt_and_personal(&key.0, &[], PERSONAL).ok())
+    }
+
+    fn tag(&self, bytes: &[u8]) -> Option<[u8; TAG_LEN]> {
+        let mut mac = self.0.clone()?;
+        mac.update(bytes);
+        Some(mac.finalize_fixed().into())
+    }
 }
 
-fn tag(key: &Key, bytes: &[u8]) -> [u8; TAG_LEN] {
-    // The key is 32 bytes and the personalisation 8: both within BLAKE2s limits, so
-    // construction cannot fail; a failure would give an all-zero tag that never verifies.
-    match Blake2sMac::<U16>::new_with_salt_and_personal(&key.0, &[], PERSONAL) {
-        Ok(mut mac) => {
-            mac.update(bytes);
-            mac.finalize_fixed().into()
-        }
-        Err(_) => [0; TAG_LEN],
+impl core::fmt::Debug for Keyed {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("Keyed(..)")
     }
 }
 
@@ -208,7 +235,7 @@ impl ReplayWindow {
 /// id and sequence numbers and opens incoming ones against the replay window.
 #[derive(Debug, Clone)]
 pub struct Endpoint {
-    key: Key,
+    keyed: Keyed,
     sender: u8,
     epoch: u16,
     next_seq: u32,
@@ -218,9 +245,9 @@ pub struct Endpoint {
 impl Endpoint {
     /// Make an endpoint. `epoch` must grow across reboots (a boot counter kept in flash),
     /// or peers will refuse the restarted sequence numbers as replays.
-    pub const fn new(key: Key, sender: u8, epoch: u16) -> Self {
+    pub fn new(key: Key, sender: u8, epoch: u16) -> Self {
         Endpoint {
-            key,
+            keyed: Keyed::new(&key),
             sender,
             epoch,
             next_seq: 0,
@@ -247,7 +274,7 @@ impl Endpoint {
             epoch: self.epoch,
             seq: self.next_seq,
         };
-        let n = seal_with(&self.key, &header, msg, out)?;
+        let n = seal_keyed(&self.keyed, &header, msg, out)?;
         // At 2^32 frames the epoch moves on (about 13 years at 10 frames/s).
         match self.next_seq.checked_add(1) {
             Some(s) => self.next_seq = s,
@@ -262,7 +289,7 @@ impl Endpoint {
     /// Check and decode a frame. Frames from this endpoint's own id are refused as
     /// replays (a radio hears itself).
     pub fn open(&mut self, frame: &[u8]) -> Result<(Header, Message)> {
-        let (header, msg) = open_with(&self.key, frame)?;
+        let (header, msg) = open_keyed(&self.keyed, frame)?;
         if header.sender == self.sender {
             return Err(Error::Replayed);
         }
@@ -274,6 +301,15 @@ impl Endpoint {
 
 /// Seal a message with an explicit header (tests, golden vectors).
 pub fn seal_with(key: &Key, header: &Header, msg: &Message, out: &mut [u8]) -> Result<usize> {
+    seal_keyed(&Keyed::new(key), header, msg, out)
+}
+
+/// Check and decode a frame without replay protection.
+pub fn open_with(key: &Key, frame: &[u8]) -> Result<(Header, Message)> {
+    open_keyed(&Keyed::new(key), frame)
+}
+
+fn seal_keyed(keyed: &Keyed, header: &Header, msg: &Message, out: &mut [u8]) -> Result<usize> {
     if out.len() < MIN_FRAME_LEN {
         return Err(Error::BufferTooSmall);
     }
@@ -289,15 +325,14 @@ pub fn seal_with(key: &Key, header: &Header, msg: &Message, out: &mut [u8]) -> R
     .map_err(|_| Error::BufferTooSmall)?
     .len();
     let signed = HEADER_LEN + n;
-    let t = tag(key, &out[..signed]);
+    let t = keyed.tag(&out[..signed]).ok_or(Error::BadTag)?;
     out[signed..signed + TAG_LEN].copy_from_slice(&t);
     let crc = crc16(&out[..signed + TAG_LEN]);
     out[signed + TAG_LEN..signed + TAG_LEN + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
     Ok(signed + TAG_LEN + CRC_LEN)
 }
 
-/// Check and decode a frame without replay protection.
-pub fn open_with(key: &Key, frame: &[u8]) -> Result<(Header, Message)> {
+fn open_keyed(keyed: &Keyed, frame: &[u8]) -> Result<(Header, Message)> {
     if frame.len() < MIN_FRAME_LEN {
         return Err(Error::Truncated);
     }
@@ -312,7 +347,7 @@ pub fn open_with(key: &Key, frame: &[u8]) -> Result<(Header, Message)> {
         return Err(Error::UnknownVersion);
     }
     let (signed, carried) = body.split_at(body.len() - TAG_LEN);
-    if !tags_equal(&tag(key, signed), carried) {
+    if !keyed.tag(signed).is_some_and(|t| tags_equal(&t, carried)) {
         return Err(Error::BadTag);
     }
     let kind = Kind::from_u8(signed[1]).ok_or(Error::UnknownKind)?;
