@@ -166,11 +166,14 @@ fn main() -> ExitCode {
             seed,
             out,
             report,
-        } => run(&scenario, seed, &out, report.as_ref()).map(|ok| {
-            if !ok {
+        } => match run(&scenario, seed, &out, report.as_ref()) {
+            Ok(true) => Ok(()),
+            Ok(false) => {
                 eprintln!("host-sim: the run did not succeed");
+                return ExitCode::from(1);
             }
-        }),
+            Err(e) => Err(e),
+        },
         Cmd::List => {
             for (name, text) in scenario::BUILTIN {
                 let desc = Scenario::from_toml(text)
