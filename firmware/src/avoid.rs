@@ -611,39 +611,28 @@ impl<R: Real> Avoider<R> {
         let half = R::from_milli(500);
         let (free_l, free_r) = (left < half, right < half);
         let tie = R::from_milli(35); // 2°
-        let choice = if free_l != free_r {
-            if free_l { Side::Left } else { Side::Right }
-        } else if !free_l {
-            // Both blocked: the side whose obstacle is furthest (the lower membership).
-            if (left - right).abs() > R::from_milli(50) {
-                if left < right {
-                    Side::Left
-                } else {
-                    Side::Right
-                }
-            } else if err.abs() > tie {
-                if err > R::ZERO {
-                    Side::Left
-                } else {
-                    Side::Right
-                }
+        // The side with the smaller of two measures, if they differ by more than `by`.
+        let smaller = |l: R, r: R, by: R| {
+            ((l - r).abs() > by).then_some(if l < r { Side::Left } else { Side::Right })
+        };
+        // Then the goal's side, then keep right.
+        let goal_side = if err.abs() > tie {
+            if err > R::ZERO {
+                Side::Left
             } else {
                 Side::Right
             }
         } else {
-            // Both free: the smaller turn, then the goal's side, then keep right.
-            let (l, rr) = (beta_left.abs(), beta_right.abs());
-            if (l - rr).abs() > tie {
-                if l < rr { Side::Left } else { Side::Right }
-            } else if err.abs() > tie {
-                if err > R::ZERO {
-                    Side::Left
-                } else {
-                    Side::Right
-                }
-            } else {
-                Side::Right
-            }
+            Side::Right
+        };
+        let choice = if free_l != free_r {
+            if free_l { Side::Left } else { Side::Right }
+        } else if !free_l {
+            // Both blocked: the side whose obstacle is furthest (the lower membership).
+            smaller(left, right, R::from_milli(50)).unwrap_or(goal_side)
+        } else {
+            // Both free: the smaller turn.
+            smaller(beta_left.abs(), beta_right.abs(), tie).unwrap_or(goal_side)
         };
         // Hysteresis: keep the held side unless it became blocked while the other is free.
         let side = match self.side {

@@ -143,8 +143,11 @@ fn run(
         out.join(format!("{}-speeds.svg", rep.scenario)),
         &report::speeds_svg(&sim),
     )?;
-    print!("{}", rep.summary());
-    println!(
+    // A closed pipe (`| head`) is not an error worth a panic.
+    let mut stdout = std::io::stdout();
+    let _ = write!(stdout, "{}", rep.summary());
+    let _ = writeln!(
+        stdout,
         "  wrote {}/{}.json, -trace.csv, -trajectories.svg, -speeds.svg",
         out.display(),
         rep.scenario
