@@ -15,6 +15,13 @@
 //! * [`link`]: the client connection state machine (SYNC handshake, OPEN, CONFIG,
 //!   ENABLE, SONAR, keep-alive, lost-server detection and reconnection) and the latest
 //!   robot state it exposes.
+//! * [`consensus`]: the goals of eq. 2, centrally and as a distributed round-based
+//!   agreement over the radio.
+//! * [`control`]: the P go-to-goal law, rate limits, arrival, hand-position control.
+//! * [`avoid`]: sonar perception, safety regions and the fuzzy rule table with NewWay.
+//! * [`math`]: the [`math::Real`] trait, in `f32` and Q16.16 fixed point ([`math::Fx`]);
+//!   the only place with transcendental functions.
+//! * [`node`]: one robot's whole brain, the only thing a board or host-sim calls.
 //! * [`time`]: `Instant` and `Duration` values; the firmware never reads a clock.
 //!
 //! Nothing here panics on any input: every decoder returns a typed error.

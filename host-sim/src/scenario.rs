@@ -258,13 +258,10 @@ impl Scenario {
                 Err("robots without a goal need a [formation]".into())
             }
             Some(f) if f.offsets.len() != self.robots.len() => Err("one offset per robot".into()),
-            Some(f) if self.robots.len() > protocol::MAX_ROBOTS => {
-                let _ = f;
-                Err(format!(
-                    "a formation holds at most {} robots",
-                    protocol::MAX_ROBOTS
-                ))
-            }
+            Some(_) if self.robots.len() > protocol::MAX_ROBOTS => Err(format!(
+                "a formation holds at most {} robots",
+                protocol::MAX_ROBOTS
+            )),
             _ => Ok(()),
         }
     }
