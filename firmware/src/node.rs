@@ -547,9 +547,10 @@ impl<R: Real> Node<R> {
             && self.goal.is_none()
             && let Some(g) = a.goal()
         {
+            let mm = |um: i32| (i64::from(um) + if um >= 0 { 500 } else { -500 }) / 1000;
             self.goal = Some(PointMm {
-                x_mm: (g.x_um + if g.x_um >= 0 { 500 } else { -500 }) / 1000,
-                y_mm: (g.y_um + if g.y_um >= 0 { 500 } else { -500 }) / 1000,
+                x_mm: mm(g.x_um) as i32,
+                y_mm: mm(g.y_um) as i32,
             });
         }
         if !self.link.is_ready() {
