@@ -61,7 +61,10 @@ proptest! {
 
 /// Connect to a simulated Pioneer, then feed checksum-valid SIPs with random fields
 /// (positions, speeds, flags, sonar numbers and ranges): the control path sees them all.
-fn drive_sips<R: Real>(sips: &[(u16, [u16; 2], i16, [i16; 2], u16, u16, Vec<(u8, u16)>)]) {
+/// dt, x/y, θ, left/right wheel, stall bits, flags, sonar (number, range).
+type RandomSip = (u16, [u16; 2], i16, [i16; 2], u16, u16, Vec<(u8, u16)>);
+
+fn drive_sips<R: Real>(sips: &[RandomSip]) {
     use firmware::wire::{Flags, Sip, SonarReading, StallBumpers};
     use host_sim::arcos::{OdometryNoise, SimPioneer};
     let mut c = NodeConfig::new(1, WorldPose::default(), SIM_KEY);
