@@ -13,7 +13,7 @@ lld="$bin/rust-lld"
 nm="$bin/llvm-nm"
 [ -x "$lld" ] || { echo "rust-lld not found at $lld" >&2; exit 1; }
 [ -x "$nm" ] || { echo "llvm-nm not found (rustup component add llvm-tools)" >&2; exit 1; }
-(cd firmware/fixcheck && cargo build --release --target "$target" -q)
+(cd firmware/fixcheck && cargo build --release --target "$target" --target-dir target -q)
 lib=firmware/fixcheck/target/$target/release/libfixcheck.a
 out=$(mktemp -d)
 "$lld" -flavor gnu --gc-sections --entry=fixed_tick -u fixed_tick -o "$out/fixed.elf" "$lib"

@@ -117,7 +117,7 @@ impl NodeConfig {
             sip_max_age: Duration::from_millis(350),
             sonar_max_age: Duration::from_millis(1000),
             neighbour_max_age: Duration::from_millis(500),
-            state_period: Duration::from_millis(100),
+            state_period: Duration::from_millis(200),
         }
     }
 }

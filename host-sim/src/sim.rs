@@ -42,6 +42,8 @@ pub trait Brain {
     fn command(&self) -> (f64, f64);
     /// FO of the last avoidance step.
     fn front(&self) -> f64;
+    /// When the node next needs polling (the sans-IO deadline).
+    fn poll_at(&self) -> Instant;
     /// The last avoidance input as plain numbers: x, y, θ, goal x, goal y, speed,
     /// driven (m, rad, m/s), and the 16 ranges (m).
     fn recorded_input(&self) -> Option<RecordedInput>;
@@ -81,6 +83,9 @@ impl<R: Real> Brain for Node<R> {
     }
     fn front(&self) -> f64 {
         self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
+    }
+    fn poll_at(&self) -> Instant {
+        Node::poll_at(self)
     }
     fn recorded_input(&self) -> Option<RecordedInput> {
         self.last_input().map(|i| RecordedInput {
@@ -204,6 +209,8 @@ pub struct Sim {
     /// Serial bytes corrupted or dropped.
     pub serial_faults: u64,
     robot_grid: Grid,
+    /// Per robot: do not poll its node before this.
+    due: Vec<Instant>,
 }
 
 /// Success tolerance: within 0.10 m of the goal (design.md §2).
@@ -418,8 +425,10 @@ impl Sim {
             radio_delivered: 0,
             serial_faults: 0,
             robot_grid: Grid::new(2.0),
+            due: Vec::new(),
         })
         .map(|mut sim: Sim| {
+            sim.due = vec![Instant::ZERO; sim.robots.len()];
             sim.rebuild_robot_grid();
             sim
         })
@@ -490,6 +499,10 @@ impl Sim {
         let mut buf = [0u8; 512];
         // 1. Firmware → Pioneer, firmware → radio.
         for i in 0..self.robots.len() {
+            // A node is polled only when its own deadline says so (or it was just fed).
+            if now < self.due[i] {
+                continue;
+            }
             let n = self.robots[i].brain.poll_aria(now, &mut buf);
             if n > 0 {
                 let bytes = self.serial(&buf[..n]);
@@ -499,6 +512,7 @@ impl Sim {
                 let frame = buf[..n].to_vec();
                 self.broadcast(i, frame);
             }
+            self.due[i] = self.robots[i].brain.poll_at();
         }
         // 2. Pioneer physics, sonar, SIPs → firmware.
         self.physics(now, dt);
@@ -513,6 +527,7 @@ impl Sim {
             if !out.is_empty() {
                 let bytes = self.serial(&out);
                 self.robots[i].brain.handle_aria(now, &bytes);
+                self.due[i] = Instant::ZERO;
             }
         }
         // 3. Radio deliveries due now, in (time, send order).
@@ -523,6 +538,7 @@ impl Sim {
             for f in delivered {
                 self.radio_delivered += 1;
                 self.robots[f.to].brain.handle_radio(now, &f.frame);
+                self.due[f.to] = Instant::ZERO;
             }
         }
         // 4. Book-keeping.
