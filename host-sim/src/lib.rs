@@ -10,5 +10,6 @@ pub mod arcos;
 pub mod aria;
 pub mod report;
 pub mod scenario;
+pub mod serve;
 pub mod sim;
 pub mod world;

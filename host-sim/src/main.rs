@@ -38,6 +38,25 @@ enum Cmd {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// Serve a real-time simulation to ARIA clients over TCP, MobileSim's way: robot k
+    /// on PORT + k − 1. Robots with no client run the firmware internally.
+    Serve {
+        /// Scenario name or path (default: case3).
+        #[arg(default_value = "case3")]
+        scenario: String,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: String,
+        /// Port of robot 1.
+        #[arg(long, default_value_t = 8101)]
+        port: u16,
+        /// Simulated seconds per wall second.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Stop after this many simulated seconds (default: run until killed).
+        #[arg(long)]
+        duration: Option<f64>,
+    },
     /// List the shipped scenarios.
     List,
     /// Generate a scenario TOML.
@@ -177,6 +196,36 @@ fn main() -> ExitCode {
             }
             Err(e) => Err(e),
         },
+        Cmd::Serve {
+            scenario,
+            host,
+            port,
+            speed,
+            duration,
+        } => (|| {
+            let sc = Scenario::load(&scenario)?;
+            let seed = sc.seed;
+            let mut sim = Sim::new(sc, seed)?;
+            let opts = host_sim::serve::ServeOptions {
+                host,
+                port,
+                duration_s: duration,
+                speed,
+            };
+            let listeners = host_sim::serve::bind(&sim, &opts)
+                .map_err(|e| format!("{}:{port}: {e}", opts.host))?;
+            for (r, l) in sim.robots.iter().zip(&listeners) {
+                let addr = l.local_addr().map_err(|e| e.to_string())?;
+                println!("robot {} ({}) on {addr}", r.id, r.model.subtype);
+            }
+            let stats = host_sim::serve::run(&mut sim, listeners, &opts, |_| false);
+            println!(
+                "served {:.1} s; clients per robot {:?}",
+                sim.now_ms as f64 / 1000.0,
+                stats.clients
+            );
+            Ok(())
+        })(),
         Cmd::List => {
             for (name, text) in scenario::BUILTIN {
                 let desc = Scenario::from_toml(text)

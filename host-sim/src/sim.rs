@@ -434,6 +434,14 @@ impl Sim {
         })
     }
 
+    /// Put another brain in robot `i`'s place (an external client, or none).
+    pub fn replace_brain(&mut self, i: usize, brain: Box<dyn Brain>) {
+        if let Some(r) = self.robots.get_mut(i) {
+            r.brain = brain;
+            self.due[i] = Instant::ZERO;
+        }
+    }
+
     /// Return the obstacles' shapes.
     pub fn obstacles(&self) -> &[Shape] {
         &self.obstacles
