@@ -23,7 +23,8 @@
 //! and moves continuously with the readings. A braking governor then caps the forward
 //! speed so the robot can always stop before the nearest corridor echo; it is what makes
 //! "an obstacle inside the stop region gives zero forward speed" hold whatever the rules
-//! say. One deliberate exception to the plain weighted mean: turn commands of opposite
+//! say; it also caps the speed at a crawl while any of the four central front discs has
+//! no reading (unknown is not free). One deliberate exception to the plain weighted mean: turn commands of opposite
 //! sign do not cancel (two rules pulling left and right would leave the robot standing
 //! between them); the heavier direction wins, with hysteresis, and an exact tie keeps
 //! right.
@@ -76,6 +77,8 @@ pub struct AvoidConfig<R> {
     pub start_full_m: R,
     /// Distance driven from which it is no longer the start.
     pub start_end_m: R,
+    /// The speed cap while a front disc (±10°, ±30°) has no reading: unknown is not free.
+    pub blind_vel_m_s: R,
 }
 
 impl<R: Real> AvoidConfig<R> {
@@ -95,6 +98,7 @@ impl<R: Real> AvoidConfig<R> {
             k_avoid: R::from_milli(2000),
             start_full_m: R::from_milli(200),
             start_end_m: R::from_milli(400),
+            blind_vel_m_s: R::from_milli(100),
         }
     }
 }
@@ -550,7 +554,10 @@ impl<R: Real> Avoider<R> {
             v = v / total;
             w = w / total;
         }
-        let governor = self.governor_m_s(nearest_clear);
+        let mut governor = self.governor_m_s(nearest_clear);
+        if [2, 3, 4, 5].iter().any(|&i| input.range_m[i].is_none()) {
+            governor = governor.min(c.blind_vel_m_s);
+        }
         let cmd = Twist {
             vel_m_s: v.min(governor).clamp(R::ZERO, self.lim.vel_max_m_s),
             rot_vel_rad_s: w.clamp(-wmax, wmax),

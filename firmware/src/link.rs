@@ -337,6 +337,12 @@ pub struct Link {
     sent_vel: Option<(i16, Instant)>,
     sent_rot_vel: Option<(i16, Instant)>,
     last_tx: Option<Instant>,
+    /// Where the controller's odometry frame starts in the link's frame: zero on a fresh
+    /// connection; after a reconnection, the pose at the moment the controller zeroed its
+    /// odometry again (on OPEN), so the reported pose carries on where it was.
+    origin: Pose,
+    /// Reconnecting after a loss: SIPs from the still-open session keep the pose current.
+    resuming: bool,
     /// The SIP whose FLAGS were last checked against what we asked for.
     confirmed_at: Option<Instant>,
     /// Do not repeat ENABLE / SONAR before this.
@@ -362,6 +368,8 @@ impl Link {
             sent_vel: None,
             sent_rot_vel: None,
             last_tx: None,
+            origin: Pose::default(),
+            resuming: false,
             confirmed_at: None,
             repeat_at: None,
         }
@@ -405,6 +413,8 @@ impl Link {
         self.sync_timeouts = 0;
         self.sync_restarts = 0;
         self.sync_attempts = 0;
+        self.resuming = false;
+        self.origin = Pose::default();
         self.start_flush(now);
     }
 
@@ -568,8 +578,10 @@ impl Link {
     fn start_flush(&mut self, now: Instant) {
         self.rx.clear();
         self.tx.clear();
-        self.odometry.reset();
-        self.robot = RobotState::new(self.cfg.fallback_model);
+        if !self.resuming {
+            self.odometry.reset();
+            self.robot = RobotState::new(self.cfg.fallback_model);
+        }
         self.sent_vel = None;
         self.sent_rot_vel = None;
         self.confirmed_at = None;
@@ -700,7 +712,7 @@ impl Link {
         self.stats.sips = self.stats.sips.wrapping_add(1);
         let r = &mut self.robot;
         self.odometry.update(sip.xpos, sip.ypos, sip.thpos_4096);
-        r.pose = self.odometry.pose(r.model);
+        r.pose = compose(&self.origin, &self.odometry.pose(r.model));
         r.last_sip = Some(now);
         r.left_vel_mm_s = sip.left_vel_mm_s;
         r.right_vel_mm_s = sip.right_vel_mm_s;
@@ -729,8 +741,14 @@ impl Link {
     }
 
     fn on_packet(&mut self, now: Instant, packet: ServerPacket<'_>) {
+        let session_open = matches!(self.state, State::Configuring { .. } | State::Ready { .. });
+        let old_session = self.resuming
+            && matches!(
+                self.state,
+                State::Flushing { .. } | State::Syncing { .. } | State::Draining { .. }
+            );
         if let ServerPacket::Sip(sip) = &packet
-            && matches!(self.state, State::Configuring { .. } | State::Ready { .. })
+            && (session_open || old_session)
         {
             self.on_sip(now, sip);
         }
@@ -806,6 +824,12 @@ impl Link {
             }
             State::Opening { at } => {
                 if now >= at {
+                    // OPEN zeroes the controller's odometry: carry the pose on from here.
+                    if self.resuming {
+                        self.origin = self.robot.pose;
+                        self.resuming = false;
+                    }
+                    self.odometry.reset();
                     self.queue(Command::Open(Some(1)));
                     self.queue(Command::Config(Some(1)));
                     self.set_state(State::Configuring {
@@ -846,6 +870,7 @@ impl Link {
             self.sync_timeouts = 0;
             self.sync_restarts = 0;
             self.sync_attempts = 0;
+            self.resuming = true;
             return self.start_flush(now);
         }
         if let Some((motion, at)) = self.setpoint {
@@ -900,6 +925,33 @@ impl Link {
         if self.tx.is_empty() && now.saturating_since(last_tx) >= self.cfg.keepalive {
             self.queue(Command::Pulse);
         }
+    }
+}
+
+/// `b` expressed in the frame whose origin is `a` (positions rotated by a's heading).
+fn compose(a: &Pose, b: &Pose) -> Pose {
+    use crate::math::{Fx, Real};
+    use crate::odometry::normalize_4096;
+    if a.th_4096 == 0 {
+        return Pose {
+            x_mm: a.x_mm.saturating_add(b.x_mm),
+            y_mm: a.y_mm.saturating_add(b.y_mm),
+            th_4096: normalize_4096(i32::from(b.th_4096)),
+        };
+    }
+    let round = |um: i32| (i64::from(um) + if um >= 0 { 500 } else { -500 }) / 1000;
+    let th = Fx::from_int(i32::from(a.th_4096)) * Fx::PI / Fx::from_int(2048);
+    let (c, s) = (th.cos(), th.sin());
+    let (bx, by) = (Fx::from_int(b.x_mm), Fx::from_int(b.y_mm));
+    // Fx holds ±32767: compose in metres-scale units (mm / 1000) for range.
+    let k = Fx::from_int(1000);
+    let (bx, by) = (bx / k, by / k);
+    let x = (c * bx - s * by) * k;
+    let y = (s * bx + c * by) * k;
+    Pose {
+        x_mm: a.x_mm.saturating_add(round(x.to_milli()) as i32),
+        y_mm: a.y_mm.saturating_add(round(y.to_milli()) as i32),
+        th_4096: normalize_4096(i32::from(a.th_4096) + i32::from(b.th_4096)),
     }
 }
 
@@ -997,8 +1049,10 @@ mod test {
                             out.extend_from_slice(&buf[..n]);
                         }
                         (Command::Open(Some(_)), false) => {
+                            // ARCOS zeroes its odometry on OPEN.
                             self.open = true;
                             self.next_sip = now;
+                            self.x = 0;
                         }
                         (Command::Close(Some(_)), _) => {
                             self.open = false;
@@ -1336,9 +1390,16 @@ mod test {
                 .iter()
                 .any(|c| c.1 == emit(Command::SYNC0))
         );
+        let before = link.robot().pose.x_mm;
         run(&mut link, &mut srv, 4200, 6000);
         assert!(link.is_ready());
         assert_eq!(link.take_event(), Some(Event::Connected));
+        // The controller restarted its odometry at zero; the link's pose carries on.
+        let after = link.robot().pose.x_mm;
+        assert!(
+            after > before && after < before + 400,
+            "{before} -> {after}"
+        );
         // The old setpoint does not survive the reconnection.
         let after: Vec<&Vec<u8>> = srv.log[lost_from..].iter().map(|c| &c.1).collect();
         assert!(
@@ -1405,6 +1466,41 @@ mod test {
             !srv.log[from..]
                 .iter()
                 .any(|c| c.1 == emit(Command::Enable(true)))
+        );
+    }
+
+    #[test]
+    fn compose_rotates_into_the_origin_frame() {
+        let a = Pose {
+            x_mm: 1000,
+            y_mm: 0,
+            th_4096: 1024,
+        };
+        let b = Pose {
+            x_mm: 100,
+            y_mm: -20,
+            th_4096: 100,
+        };
+        assert_eq!(
+            compose(&a, &b),
+            Pose {
+                x_mm: 1020,
+                y_mm: 100,
+                th_4096: 1124
+            }
+        );
+        let half = Pose {
+            x_mm: 0,
+            y_mm: 0,
+            th_4096: 2048,
+        };
+        assert_eq!(
+            compose(&half, &b),
+            Pose {
+                x_mm: -100,
+                y_mm: 20,
+                th_4096: -1948
+            }
         );
     }
 

@@ -88,6 +88,8 @@ pub struct NodeConfig {
     pub sip_max_age: Duration,
     /// A sonar reading older than this is ignored; no reading at all this long is a fault.
     pub sonar_max_age: Duration,
+    /// A stale sonar reading is held this long (brought nearer by the distance driven).
+    pub sonar_hold: Duration,
     /// A neighbour state older than this is ignored (hand mode stops without it).
     pub neighbour_max_age: Duration,
     /// Broadcast our neighbour state this often (hand mode needs it fast; goal mode only
@@ -116,6 +118,7 @@ impl NodeConfig {
             arrive_mm: (40, 90),
             sip_max_age: Duration::from_millis(350),
             sonar_max_age: Duration::from_millis(1000),
+            sonar_hold: Duration::from_millis(3000),
             neighbour_max_age: Duration::from_millis(500),
             state_period: Duration::from_millis(200),
         }
@@ -171,12 +174,11 @@ pub struct Node<R: Real> {
     phase: Phase,
     fault: Option<Fault>,
     stopped: bool,
-    /// The world pose of the odometry origin: the start pose, and after a reconnection
-    /// (the controller zeroes its odometry on OPEN) the last pose before the link went.
+    /// The world pose of the link's odometry origin: the start pose (the link itself
+    /// carries its pose across reconnections).
     origin: Pose<R>,
     origin_cos: R,
     origin_sin: R,
-    connects_seen: u32,
     pose: Option<Pose<R>>,
     driven_m: R,
     last_sip: Option<Instant>,
@@ -189,6 +191,8 @@ pub struct Node<R: Real> {
     last_cmd: Twist<R>,
     /// Hand mode: the hand reference the consensus moves (and neighbours receive).
     hand_ref: Option<Point<R>>,
+    /// Per disc: when its latest reading arrived, and the distance driven and heading then.
+    sonar_seen: [(Option<Instant>, R, R); 16],
     stats: NodeStats,
     started: bool,
 }
@@ -225,7 +229,6 @@ impl<R: Real> Node<R> {
             },
             origin_cos: th0.cos(),
             origin_sin: th0.sin(),
-            connects_seen: 0,
             pose: None,
             driven_m: R::ZERO,
             last_sip: None,
@@ -237,6 +240,7 @@ impl<R: Real> Node<R> {
             last_input: None,
             last_cmd: Twist::zero(),
             hand_ref: None,
+            sonar_seen: [(None, R::ZERO, R::ZERO); 16],
             stats: NodeStats::default(),
             started: false,
             cfg,
@@ -400,6 +404,14 @@ impl<R: Real> Node<R> {
             _ => {}
         }
         self.poll(now);
+    }
+
+    /// Stop and leave the robot as ARIA does (VEL 0, RVEL 0, ENABLE 0, then CLOSE); keep
+    /// calling [`Self::poll_aria`] for a few hundred ms so the bytes go out.
+    pub fn shutdown(&mut self, now: Instant) {
+        self.stopped = true;
+        self.phase = Phase::Stopped;
+        self.link.disconnect(now);
     }
 
     /// Write the ARIA bytes to send now; return how many.
@@ -585,19 +597,6 @@ impl<R: Real> Node<R> {
             None => R::from_milli(100),
         };
         self.last_tick = Some(now);
-        // A new connection restarts the controller's odometry at zero: re-anchor it at the
-        // last pose we had.
-        let connects = self.link.stats().connects;
-        if connects != self.connects_seen {
-            if let Some(p) = self.pose
-                && self.connects_seen > 0
-            {
-                self.origin = p;
-                self.origin_cos = p.th_rad.cos();
-                self.origin_sin = p.th_rad.sin();
-            }
-            self.connects_seen = connects;
-        }
         let r = self.link.robot();
         // World pose: the origin composed with the odometry pose.
         let (ox, oy): (R, R) = (mm_to_m(r.pose.x_mm), mm_to_m(r.pose.y_mm));
@@ -609,14 +608,6 @@ impl<R: Real> Node<R> {
         };
         let vel: R = R::from_milli(i32::from(r.vel_mm_s));
         let stalled = r.stall_bumpers.stalled();
-        let mut ranges: [Option<R>; 16] = [None; 16];
-        let mut any_fresh = false;
-        for (slot, out) in r.sonar.iter().zip(ranges.iter_mut()) {
-            if let Some(mm) = slot.fresh(now, self.cfg.sonar_max_age) {
-                *out = Some(R::from_int(i32::from(mm.min(5000))) / R::from_int(1000));
-                any_fresh = true;
-            }
-        }
         // Plausibility: no faster than twice the top speed between SIPs.
         if let Some(prev) = self.pose {
             let step = (pose.x_m - prev.x_m).hypot(pose.y_m - prev.y_m);
@@ -628,6 +619,33 @@ impl<R: Real> Node<R> {
             self.driven_m = self.driven_m + step;
         }
         self.pose = Some(pose);
+        // Sonar: fresh readings as they are. A reading that has gone stale (a lost SIP)
+        // is held for a while, brought nearer by the distance driven since, and dropped
+        // once the robot has turned away from where it looked: unknown is never free
+        // just because a packet was lost.
+        let mut ranges: [Option<R>; 16] = [None; 16];
+        let mut any_fresh = false;
+        let r = self.link.robot();
+        let turned = R::from_milli(260);
+        for (i, (slot, out)) in r.sonar.iter().zip(ranges.iter_mut()).enumerate() {
+            if slot.at != self.sonar_seen[i].0 {
+                self.sonar_seen[i] = (slot.at, self.driven_m, pose.th_rad);
+            }
+            let range: R = R::from_int(i32::from(slot.range_mm.min(5000))) / R::from_int(1000);
+            match slot.age(now) {
+                Some(age) if age <= self.cfg.sonar_max_age => {
+                    *out = Some(range);
+                    any_fresh = true;
+                }
+                Some(age) if age <= self.cfg.sonar_hold => {
+                    let (_, driven_then, th_then) = self.sonar_seen[i];
+                    if (pose.th_rad - th_then).wrap_angle().abs() <= turned {
+                        *out = Some((range - (self.driven_m - driven_then)).max(R::ZERO));
+                    }
+                }
+                _ => {}
+            }
+        }
         if self.stopped {
             self.phase = Phase::Stopped;
             return self.command(now, Twist::zero());

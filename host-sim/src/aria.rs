@@ -18,6 +18,25 @@ pub enum Direction {
     Server,
 }
 
+/// Take the lines of a `--log-bytes` recording (`S: hex` from the server, `C: hex` from
+/// the client) sent by `from`; text without those prefixes is returned as it is.
+pub fn select_log(text: &str, from: Direction) -> String {
+    let tag = match from {
+        Direction::Server => "S:",
+        Direction::Client => "C:",
+    };
+    if !text
+        .lines()
+        .any(|l| l.starts_with("S:") || l.starts_with("C:"))
+    {
+        return text.to_string();
+    }
+    text.lines()
+        .filter_map(|l| l.strip_prefix(tag))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// Parse hex text: any whitespace, optional `0x` prefixes, commas and colons allowed.
 pub fn parse_hex(text: &str) -> Result<Vec<u8>, String> {
     let mut digits = String::new();
@@ -279,6 +298,67 @@ mod test {
         );
         assert!(out.contains("@11"), "{out}");
         assert!(out.contains("Vel { vel_mm_s: 300 }"), "{out}");
+    }
+
+    #[test]
+    fn log_lines_by_direction() {
+        let log = "S: FA FB 03 00 00 00\nC: FA FB 03 01 00 01\nS: FA FB 03 02 00 02\n";
+        assert_eq!(
+            parse_hex(&select_log(log, Direction::Server)).unwrap(),
+            [0xFA, 0xFB, 3, 0, 0, 0, 0xFA, 0xFB, 3, 2, 0, 2]
+        );
+        assert_eq!(
+            parse_hex(&select_log(log, Direction::Client)).unwrap(),
+            [0xFA, 0xFB, 3, 1, 0, 1]
+        );
+        assert_eq!(select_log("FA FB", Direction::Client), "FA FB");
+    }
+
+    #[test]
+    fn decode_every_spec_row() {
+        // Spec §2.1: every client row decodes with its checksum accepted.
+        let rows = [
+            "FA FB 03 00 00 00",
+            "FA FB 03 01 00 01",
+            "FA FB 03 02 00 02",
+            "FA FB 06 04 3B 01 00 05 3B",
+            "FA FB 06 0B 3B 2C 01 37 3C",
+            "FA FB 06 15 1B 14 00 29 1B",
+            "FA FB 06 0B 1B 2C 01 37 1C",
+            "FA FB 06 05 1B 2C 01 31 1C",
+            "FA FB 06 01 3B 01 00 02 3B",
+            "FA FB 06 02 3B 01 00 03 3B",
+            "FA FB 06 12 3B 01 00 13 3B",
+            "FA FB 06 1C 3B 01 00 1D 3B",
+            "FA FB 06 1C 3B 00 00 1C 3B",
+            "FA FB 03 1D 00 1D",
+            "FA FB 03 37 00 37",
+            "FA FB 06 06 3B F4 01 FA 3C",
+            "FA FB 06 0C 3B 5A 00 66 3B",
+            "FA FB 06 13 3B 02 00 15 3B",
+            "FA FB 07 0F 2B 02 61 62 11 EE",
+            "FA FB 08 0F 2B 02 61 62 00 73 8C",
+        ];
+        let out = decode(&parse_hex(&rows.join(" ")).unwrap(), Direction::Client);
+        assert!(
+            out.contains(&format!("== {} packet(s), 0 bad frame(s)", rows.len())),
+            "{out}"
+        );
+        for want in [
+            "Vel { vel_mm_s: 300 }",
+            "RotVel { rot_vel_deg_s: -20 }",
+            "SetAccel { accel_mm_s2: -300 }",
+            "Say([97, 98])",
+            "EStop",
+        ] {
+            assert!(out.contains(want), "{want} in {out}");
+        }
+        let sync2 = "FA FB 1D 02 4D 6F 62 69 6C 65 53 69 6D 00 50 69 6F 6E 65 65 72 00 70 33 64 78 2D 73 68 00 06 DA";
+        let out = decode(&parse_hex(sync2).unwrap(), Direction::Server);
+        assert!(
+            out.contains(r#"name: "MobileSim", class: "Pioneer", subclass: "p3dx-sh""#),
+            "{out}"
+        );
     }
 
     #[test]

@@ -8,6 +8,7 @@
 
 pub mod arcos;
 pub mod aria;
+pub mod drive;
 pub mod report;
 pub mod scenario;
 pub mod serve;

@@ -56,6 +56,42 @@ enum Cmd {
         /// Stop after this many simulated seconds (default: run until killed).
         #[arg(long)]
         duration: Option<f64>,
+        /// Record each client's bytes both ways in FILE.<robot id>.
+        #[arg(long)]
+        log_bytes: Option<PathBuf>,
+    },
+    /// Run one robot's firmware on this machine against a real Pioneer (serial) or an
+    /// ARCOS TCP endpoint (MobileSim, `serve`), neighbours over UDP.
+    Drive {
+        /// The scenario the robot belongs to (start pose, goal or formation).
+        scenario: String,
+        /// Which robot of the scenario this is.
+        #[arg(long, default_value_t = 1)]
+        id: u8,
+        /// ARCOS TCP endpoint, HOST:PORT.
+        #[arg(long, conflicts_with = "serial")]
+        tcp: Option<String>,
+        /// Serial port of the Pioneer (e.g. /dev/ttyUSB0).
+        #[arg(long)]
+        serial: Option<String>,
+        /// Serial baud rate.
+        #[arg(long, default_value_t = 9600)]
+        baud: u32,
+        /// UDP address for neighbour frames (e.g. 0.0.0.0:9101).
+        #[arg(long)]
+        udp: Option<String>,
+        /// A neighbour's UDP address (repeat; a broadcast address works too).
+        #[arg(long)]
+        peer: Vec<String>,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 300.0)]
+        duration: f64,
+        /// Output folder for the report and trace.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Record every byte both ways (readable by `aria decode`).
+        #[arg(long)]
+        log_bytes: Option<PathBuf>,
     },
     /// List the shipped scenarios.
     List,
@@ -202,6 +238,7 @@ fn main() -> ExitCode {
             port,
             speed,
             duration,
+            log_bytes,
         } => (|| {
             let sc = Scenario::load(&scenario)?;
             let seed = sc.seed;
@@ -211,6 +248,7 @@ fn main() -> ExitCode {
                 port,
                 duration_s: duration,
                 speed,
+                log_bytes,
             };
             let listeners = host_sim::serve::bind(&sim, &opts)
                 .map_err(|e| format!("{}:{port}: {e}", opts.host))?;
@@ -225,6 +263,61 @@ fn main() -> ExitCode {
                 stats.clients
             );
             Ok(())
+        })(),
+        Cmd::Drive {
+            scenario,
+            id,
+            tcp,
+            serial,
+            baud,
+            udp,
+            peer,
+            duration,
+            out,
+            log_bytes,
+        } => (|| {
+            let sc = Scenario::load(&scenario)?;
+            let endpoint = match (tcp, serial) {
+                (Some(t), _) => host_sim::drive::Endpoint::Tcp(t),
+                (None, Some(s)) => host_sim::drive::Endpoint::Serial(s, baud),
+                (None, None) => host_sim::drive::Endpoint::Tcp("127.0.0.1:8101".into()),
+            };
+            let opts = host_sim::drive::DriveOptions {
+                scenario: sc.clone(),
+                id,
+                endpoint,
+                udp_listen: udp,
+                peers: peer,
+                duration_s: duration,
+                log_bytes,
+                verbose: true,
+            };
+            let rep = host_sim::drive::drive(&opts, || false)?;
+            std::fs::create_dir_all(&out).map_err(|e| e.to_string())?;
+            let base = out.join(format!("{}-robot{id}", sc.name));
+            let json = serde_json::to_string_pretty(&rep).map_err(|e| e.to_string())?;
+            std::fs::write(base.with_extension("json"), json).map_err(|e| e.to_string())?;
+            std::fs::write(
+                out.join(format!("{}-robot{id}-trace.csv", sc.name)),
+                host_sim::drive::trace_csv(&rep),
+            )
+            .map_err(|e| e.to_string())?;
+            println!(
+                "robot {id}: {} in {:.1} s, goal {:?}, final {:?}",
+                if rep.reached {
+                    "arrived"
+                } else {
+                    "did not arrive"
+                },
+                rep.duration_s,
+                rep.goal,
+                rep.final_pose
+            );
+            if rep.reached {
+                Ok(())
+            } else {
+                Err("the robot did not arrive".into())
+            }
         })(),
         Cmd::List => {
             for (name, text) in scenario::BUILTIN {
@@ -271,7 +364,7 @@ fn main() -> ExitCode {
             } else {
                 Ok(hex.join(" "))
             };
-            text.and_then(|t| aria::parse_hex(&t))
+            text.and_then(|t| aria::parse_hex(&aria::select_log(&t, from)))
                 .map(|b| print!("{}", aria::decode(&b, from)))
         }
         Cmd::Aria {

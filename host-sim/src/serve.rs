@@ -111,12 +111,15 @@ pub struct ServeOptions {
     pub duration_s: Option<f64>,
     /// Simulated seconds per wall second (1 = real time).
     pub speed: f64,
+    /// Record every client's bytes both ways in `FILE.<robot id>` (`aria decode` reads it).
+    pub log_bytes: Option<std::path::PathBuf>,
 }
 
 struct Slot {
     listener: TcpListener,
     client: Option<TcpStream>,
     pipe: Rc<RefCell<Pipe>>,
+    log: Option<std::fs::File>,
 }
 
 /// What happened during a serve run (for tests and the final summary).
@@ -157,10 +160,16 @@ pub fn run(
     let n = sim.robots.len();
     let mut slots: Vec<Slot> = listeners
         .into_iter()
-        .map(|listener| Slot {
+        .enumerate()
+        .map(|(k, listener)| Slot {
             listener,
             client: None,
             pipe: Rc::new(RefCell::new(Pipe::default())),
+            log: opts.log_bytes.as_ref().and_then(|p| {
+                let mut name = p.as_os_str().to_owned();
+                name.push(format!(".{}", sim.robots[k].id));
+                std::fs::File::create(name).ok()
+            }),
         })
         .collect();
     let mut stats = ServeStats {
@@ -210,6 +219,9 @@ pub fn run(
                         }
                         Ok(m) => {
                             stats.bytes_in[k] += m as u64;
+                            if let Some(f) = slot.log.as_mut() {
+                                let _ = writeln!(f, "C: {}", crate::aria::hex(&buf[..m]));
+                            }
                             slot.pipe.borrow_mut().to_robot.extend_from_slice(&buf[..m]);
                         }
                         Err(e) if e.kind() == ErrorKind::WouldBlock => break,
@@ -233,6 +245,9 @@ pub fn run(
             if let Some(c) = slot.client.as_mut()
                 && !out.is_empty()
             {
+                if let Some(f) = slot.log.as_mut() {
+                    let _ = writeln!(f, "S: {}", crate::aria::hex(&out));
+                }
                 // A client too slow to read loses bytes, as a serial line would.
                 let _ = c.write(&out);
             }

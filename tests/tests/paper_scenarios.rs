@@ -122,7 +122,7 @@ fn same_seed_same_trace() {
 #[test]
 fn case3_survives_a_bad_serial_line_and_a_lossy_radio() {
     // 1 % corrupted and 1 % dropped serial bytes both ways, 30 % radio loss.
-    for seed in 1..=3 {
+    for seed in 1..=5 {
         let mut s = Scenario::load("case3").unwrap();
         s.noise.serial_corrupt = 0.01;
         s.noise.serial_drop = 0.01;

@@ -47,6 +47,7 @@ fn start() -> (Vec<u16>, mpsc::Receiver<State>, mpsc::Sender<()>) {
             port: 0,
             duration_s: Some(60.0),
             speed: 1.0,
+            log_bytes: None,
         };
         let listeners = serve::bind(&sim, &opts).unwrap();
         ports_tx

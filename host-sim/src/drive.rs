@@ -1,0 +1,364 @@
+//! `host-sim drive`: one robot's firmware Node on the desktop, against a real Pioneer on a
+//! serial port or any ARCOS TCP endpoint (MobileSim, or our `serve`), with neighbour
+//! messages over UDP (protocol datagram frames) so several laptops, each driving its own
+//! robot, form the fleet. Prints the robot's phase, pose and goal as it goes, and writes
+//! a JSON report and a CSV trace.
+
+use std::io::{ErrorKind, Read, Write};
+use std::net::{TcpStream, UdpSocket};
+use std::path::PathBuf;
+use std::time::{Duration as WallDuration, Instant as WallInstant};
+
+use firmware::math::Fx;
+use firmware::model::RobotModel;
+use firmware::node::{Mode, Node, NodeConfig, WorldPose};
+use firmware::time::Instant;
+use protocol::{Phase, PointMm};
+use serde::Serialize;
+
+use crate::aria::hex;
+use crate::scenario::Scenario;
+use crate::sim::{SIM_KEY, mission};
+
+/// Where the Pioneer is.
+#[derive(Debug, Clone)]
+pub enum Endpoint {
+    /// An ARCOS TCP endpoint, `host:port`.
+    Tcp(String),
+    /// A serial port and its baud rate.
+    Serial(String, u32),
+}
+
+/// Options of `drive`.
+#[derive(Debug, Clone)]
+pub struct DriveOptions {
+    /// The scenario the robot belongs to (its start pose, goal or formation).
+    pub scenario: Scenario,
+    /// Which robot of the scenario this is.
+    pub id: u8,
+    /// The Pioneer.
+    pub endpoint: Endpoint,
+    /// UDP address to receive neighbour frames on.
+    pub udp_listen: Option<String>,
+    /// UDP addresses to send our frames to.
+    pub peers: Vec<String>,
+    /// Give up after this many seconds.
+    pub duration_s: f64,
+    /// Record every byte both ways here (`aria decode` reads it back).
+    pub log_bytes: Option<PathBuf>,
+    /// Print progress lines.
+    pub verbose: bool,
+}
+
+/// The outcome of a drive.
+#[derive(Debug, Clone, Serialize)]
+pub struct DriveReport {
+    /// Robot id.
+    pub id: u8,
+    /// Model subtype the robot announced.
+    pub model: String,
+    /// Arrived (by its own odometry) before the time ran out.
+    pub reached: bool,
+    /// The goal it drove to, m.
+    pub goal: Option<[f64; 2]>,
+    /// Final pose by odometry: x, y m, heading rad.
+    #[serde(rename = "final")]
+    pub final_pose: Option<[f64; 3]>,
+    /// Distance from the goal at the end, by odometry, m.
+    pub final_error_m: Option<f64>,
+    /// Time it took, s.
+    pub duration_s: f64,
+    /// Radio frames in / refused / out.
+    pub frames: [u32; 3],
+    /// Serial or TCP packets that failed their checksum or framing.
+    pub bad_packets: u32,
+    /// Trace: t s, x m, y m, θ rad, phase.
+    #[serde(skip)]
+    pub trace: Vec<(f64, f64, f64, f64, Phase)>,
+}
+
+enum Port {
+    Tcp(TcpStream),
+    Serial(Box<dyn serialport::SerialPort>),
+}
+
+impl Port {
+    fn open(e: &Endpoint) -> Result<Port, String> {
+        match e {
+            Endpoint::Tcp(addr) => {
+                let s = TcpStream::connect(addr).map_err(|e| format!("{addr}: {e}"))?;
+                s.set_nonblocking(true).map_err(|e| e.to_string())?;
+                s.set_nodelay(true).map_err(|e| e.to_string())?;
+                Ok(Port::Tcp(s))
+            }
+            Endpoint::Serial(path, baud) => serialport::new(path, *baud)
+                .data_bits(serialport::DataBits::Eight)
+                .parity(serialport::Parity::None)
+                .stop_bits(serialport::StopBits::One)
+                .flow_control(serialport::FlowControl::None)
+                .timeout(WallDuration::from_millis(1))
+                .open()
+                .map(Port::Serial)
+                .map_err(|e| format!("{path}: {e}")),
+        }
+    }
+
+    /// Read what is there; Ok(None) when the other end closed.
+    fn read_some(&mut self, buf: &mut [u8]) -> Result<Option<usize>, String> {
+        let r = match self {
+            Port::Tcp(s) => s.read(buf),
+            Port::Serial(s) => s.read(buf),
+        };
+        match r {
+            Ok(0) if matches!(self, Port::Tcp(_)) => Ok(None),
+            Ok(n) => Ok(Some(n)),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(Some(0))
+            }
+            Err(e) => Err(e.to_string()),
+        }
+    }
+
+    fn write_all(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let r = match self {
+            Port::Tcp(s) => write_nb(s, bytes),
+            Port::Serial(s) => s.write_all(bytes),
+        };
+        r.map_err(|e| e.to_string())
+    }
+}
+
+/// Write everything to a non-blocking socket, waiting briefly when it is full.
+fn write_nb(s: &mut TcpStream, mut bytes: &[u8]) -> std::io::Result<()> {
+    while !bytes.is_empty() {
+        match s.write(bytes) {
+            Ok(n) => bytes = &bytes[n..],
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                std::thread::sleep(WallDuration::from_millis(1))
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+/// Build the Node for robot `id` of a scenario.
+pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
+    let r = s
+        .robots
+        .iter()
+        .find(|r| r.id == id)
+        .ok_or(format!("no robot {id} in {}", s.name))?;
+    let model = RobotModel::from_subtype(&r.model).ok_or("unknown model")?;
+    let mut cfg = NodeConfig::new(
+        id,
+        WorldPose {
+            x_mm: (r.start[0] * 1000.0).round() as i32,
+            y_mm: (r.start[1] * 1000.0).round() as i32,
+            th_mrad: (r.start[2].to_radians() * 1000.0).round() as i32,
+        },
+        SIM_KEY,
+    );
+    cfg.link.fallback_model = model;
+    cfg.mission = mission(s);
+    cfg.goal = r.goal.map(|g| PointMm {
+        x_mm: (g[0] * 1000.0).round() as i32,
+        y_mm: (g[1] * 1000.0).round() as i32,
+    });
+    cfg.mode = if s.formation.as_ref().is_some_and(|f| f.mode == "hand") {
+        Mode::Hand
+    } else {
+        Mode::Goal
+    };
+    let c = &s.controller;
+    cfg.vel_max_mm_s = (c.vel_max_m_s * 1000.0) as u16;
+    cfg.rot_vel_max_mrad_s = (c.rot_vel_max_rad_s * 1000.0) as u16;
+    cfg.k_v_milli = (c.k_v * 1000.0) as u16;
+    cfg.k_w_milli = (c.k_w * 1000.0) as u16;
+    // The epoch must grow across runs so peers do not take us for a replay.
+    cfg.epoch = (std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+        % 65_536) as u16;
+    Ok(cfg)
+}
+
+/// Drive until arrived (and held for a second), the time is up, or `stop` says so.
+pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<DriveReport, String> {
+    let mut node = Node::<Fx>::new(node_config(&opts.scenario, opts.id)?);
+    let mut port = Port::open(&opts.endpoint)?;
+    let udp = match &opts.udp_listen {
+        Some(a) => {
+            let u = UdpSocket::bind(a).map_err(|e| format!("{a}: {e}"))?;
+            u.set_nonblocking(true).map_err(|e| e.to_string())?;
+            Some(u)
+        }
+        None if !opts.peers.is_empty() => {
+            let u = UdpSocket::bind("0.0.0.0:0").map_err(|e| e.to_string())?;
+            u.set_nonblocking(true).map_err(|e| e.to_string())?;
+            Some(u)
+        }
+        None => None,
+    };
+    let mut log = match &opts.log_bytes {
+        Some(p) => Some(std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?),
+        None => None,
+    };
+    let t0 = WallInstant::now();
+    let mut buf = [0u8; 4096];
+    let mut phase = None;
+    let mut arrived_since: Option<f64> = None;
+    let mut trace = Vec::new();
+    let mut next_sample = 0.0;
+    let mut closed = false;
+    loop {
+        let t = t0.elapsed().as_secs_f64();
+        let now = Instant::from_millis((t * 1000.0) as u64);
+        // Pioneer → firmware.
+        loop {
+            match port.read_some(&mut buf)? {
+                None => {
+                    closed = true;
+                    break;
+                }
+                Some(0) => break,
+                Some(n) => {
+                    if let Some(f) = log.as_mut() {
+                        let _ = writeln!(f, "S: {}", hex(&buf[..n]));
+                    }
+                    node.handle_aria(now, &buf[..n]);
+                }
+            }
+        }
+        // Radio in.
+        if let Some(u) = &udp {
+            while let Ok(n) = u.recv(&mut buf) {
+                node.handle_radio(now, &buf[..n]);
+            }
+        }
+        // Firmware → Pioneer, firmware → radio.
+        let n = node.poll_aria(now, &mut buf);
+        if n > 0 {
+            if let Some(f) = log.as_mut() {
+                let _ = writeln!(f, "C: {}", hex(&buf[..n]));
+            }
+            port.write_all(&buf[..n])?;
+        }
+        while let Some(n) = node.poll_radio(now, &mut buf) {
+            if let Some(u) = &udp {
+                for p in &opts.peers {
+                    let _ = u.send_to(&buf[..n], p);
+                }
+            }
+        }
+        if phase != Some(node.phase()) {
+            phase = Some(node.phase());
+            if opts.verbose {
+                let pose = node.pose().map_or("-".into(), |p| {
+                    format!(
+                        "({:.3}, {:.3}, {:.1}°)",
+                        f64::from(p.x_mm) / 1000.0,
+                        f64::from(p.y_mm) / 1000.0,
+                        f64::from(p.th_mrad) / 1000.0 * 57.2958
+                    )
+                });
+                let goal = node.goal().map_or("-".into(), |g| {
+                    format!(
+                        "({:.3}, {:.3})",
+                        f64::from(g.x_mm) / 1000.0,
+                        f64::from(g.y_mm) / 1000.0
+                    )
+                });
+                println!(
+                    "{t:7.2} s  robot {}  {:?}  pose {pose}  goal {goal}",
+                    opts.id,
+                    node.phase()
+                );
+            }
+        }
+        if t >= next_sample {
+            next_sample += 0.1;
+            if let Some(p) = node.pose() {
+                trace.push((
+                    t,
+                    f64::from(p.x_mm) / 1000.0,
+                    f64::from(p.y_mm) / 1000.0,
+                    f64::from(p.th_mrad) / 1000.0,
+                    node.phase(),
+                ));
+            }
+        }
+        if node.phase() == Phase::Arrived {
+            let since = *arrived_since.get_or_insert(t);
+            if t - since >= 1.0 {
+                break;
+            }
+        } else {
+            arrived_since = None;
+        }
+        if closed || t >= opts.duration_s || stop() {
+            break;
+        }
+        std::thread::sleep(WallDuration::from_millis(2));
+    }
+    let reached = arrived_since.is_some();
+    // Leave like ARIA: stop, motors off, CLOSE.
+    if !closed {
+        let t = t0.elapsed().as_secs_f64();
+        node.shutdown(Instant::from_millis((t * 1000.0) as u64));
+        let end = WallInstant::now() + WallDuration::from_millis(300);
+        while WallInstant::now() < end {
+            let now = Instant::from_millis((t0.elapsed().as_secs_f64() * 1000.0) as u64);
+            let n = node.poll_aria(now, &mut buf);
+            if n > 0 {
+                if let Some(f) = log.as_mut() {
+                    let _ = writeln!(f, "C: {}", hex(&buf[..n]));
+                }
+                let _ = port.write_all(&buf[..n]);
+            }
+            std::thread::sleep(WallDuration::from_millis(5));
+        }
+    }
+    let pose = node.pose();
+    let goal = node
+        .goal()
+        .map(|g| [f64::from(g.x_mm) / 1000.0, f64::from(g.y_mm) / 1000.0]);
+    let final_pose = pose.map(|p| {
+        [
+            f64::from(p.x_mm) / 1000.0,
+            f64::from(p.y_mm) / 1000.0,
+            f64::from(p.th_mrad) / 1000.0,
+        ]
+    });
+    let s = node.stats();
+    let rx = node.link().stats();
+    Ok(DriveReport {
+        id: opts.id,
+        model: node.link().robot().model.subtype.to_string(),
+        reached,
+        goal,
+        final_pose,
+        final_error_m: match (goal, final_pose) {
+            (Some(g), Some(p)) => Some((p[0] - g[0]).hypot(p[1] - g[1])),
+            _ => None,
+        },
+        duration_s: t0.elapsed().as_secs_f64(),
+        frames: [s.frames_in, s.frames_refused, s.frames_out],
+        bad_packets: rx.rx.bad_frames.wrapping_add(rx.malformed),
+        trace,
+    })
+}
+
+/// The trace as CSV.
+pub fn trace_csv(r: &DriveReport) -> String {
+    let mut s = String::from("t_s,x_m,y_m,th_rad,phase\n");
+    for (t, x, y, th, p) in &r.trace {
+        s.push_str(&format!("{t:.2},{x:.4},{y:.4},{th:.4},{p:?}\n"));
+    }
+    s
+}
