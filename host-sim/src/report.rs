@@ -227,7 +227,8 @@ pub fn trajectory_svg(sim: &Sim, outline_every_s: f64) -> String {
     );
     let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
     // Grid every metre.
-    let mut gx = x0.ceil();
+    // `+ 0.0` turns the −0 that `ceil` gives for small negatives into 0 for the labels.
+    let mut gx = x0.ceil() + 0.0;
     while gx <= x1 {
         let _ = writeln!(
             s,
@@ -241,7 +242,7 @@ pub fn trajectory_svg(sim: &Sim, outline_every_s: f64) -> String {
         );
         gx += 1.0;
     }
-    let mut gy = y0.ceil();
+    let mut gy = y0.ceil() + 0.0;
     while gy <= y1 {
         let _ = writeln!(
             s,
