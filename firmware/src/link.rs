@@ -74,6 +74,10 @@ pub struct LinkConfig {
     pub enable_sonar: bool,
     /// The model assumed when the SYNC2 subtype is unknown.
     pub fallback_model: &'static RobotModel,
+    /// Serial links: the HOSTBAUD code the port runs at now (0 = 9600 … 4 = 115200), and
+    /// the code to switch to after CONFIG (ARIA's SwitchToBaudRate, 2 = 38400 on a P3).
+    /// `None` on TCP: no switch.
+    pub baud: Option<(u8, u8)>,
 }
 
 impl Default for LinkConfig {
@@ -93,6 +97,7 @@ impl Default for LinkConfig {
             enable_motors: true,
             enable_sonar: true,
             fallback_model: &P3DX_SH,
+            baud: None,
         }
     }
 }
@@ -132,6 +137,14 @@ pub enum State {
         /// When CONFIG was last sent.
         requested: Instant,
     },
+    /// HOSTBAUD sent and the port switched: waiting up to 900 ms for any packet at the new
+    /// rate, else switching back.
+    SwitchingBaud {
+        /// When HOSTBAUD went out and the port switched (`None`: still queued).
+        since: Option<Instant>,
+        /// The code to fall back to.
+        old: u8,
+    },
     /// Connected: SIPs flow and motion commands go out.
     Ready {
         /// When the link became ready.
@@ -158,6 +171,7 @@ impl core::fmt::Display for State {
             State::Draining { .. } => f.write_str("draining"),
             State::Opening { .. } => f.write_str("opening"),
             State::Configuring { .. } => f.write_str("configuring"),
+            State::SwitchingBaud { .. } => f.write_str("switching baud"),
             State::Ready { .. } => f.write_str("ready"),
             State::Closing { .. } => f.write_str("closing"),
             State::Failed { .. } => f.write_str("failed"),
@@ -177,6 +191,9 @@ pub enum Event {
     GaveUp,
     /// The link closed on request.
     Closed,
+    /// The board must set its serial port to this HOSTBAUD code now (0 = 9600,
+    /// 1 = 19200, 2 = 38400, 3 = 57600, 4 = 115200): after the bytes already handed out.
+    SetBaud(u8),
 }
 
 /// What the application wants the robot to do.
@@ -421,7 +438,10 @@ impl Link {
     /// Disconnect as ARIA does: VEL 0, RVEL 0, ENABLE 0, then CLOSE 100 ms later.
     pub fn disconnect(&mut self, now: Instant) {
         match self.state {
-            State::Ready { .. } | State::Configuring { .. } | State::Opening { .. } => {
+            State::Ready { .. }
+            | State::Configuring { .. }
+            | State::SwitchingBaud { .. }
+            | State::Opening { .. } => {
                 self.tx.clear();
                 self.queue(Command::Vel { vel_mm_s: 0 });
                 self.queue(Command::RotVel { rot_vel_deg_s: 0 });
@@ -512,6 +532,20 @@ impl Link {
         if len > 0 {
             self.last_tx = Some(now);
         }
+        // HOSTBAUD has gone out at the old rate: now the port switches, and a PULSE at the
+        // new rate asks for an answer (ARIA's sequence).
+        if let State::SwitchingBaud { since: None, old } = self.state
+            && self.tx.is_empty()
+            && len > 0
+            && let Some((to, _)) = self.cfg.baud
+        {
+            self.event(Event::SetBaud(to));
+            self.queue(Command::Pulse);
+            self.set_state(State::SwitchingBaud {
+                since: Some(now),
+                old,
+            });
+        }
         len
     }
 
@@ -526,6 +560,8 @@ impl Link {
             State::Flushing { until } | State::Draining { until } => Some(until),
             State::Syncing { sent_at, .. } => Some(sent_at + self.cfg.sync_timeout),
             State::Opening { at } | State::Closing { at } => Some(at),
+            State::SwitchingBaud { since: None, .. } => Some(Instant::ZERO),
+            State::SwitchingBaud { since: Some(t), .. } => Some(t + Duration::from_millis(900)),
             State::Configuring { since, requested } => {
                 Some((requested + self.cfg.config_retry).min(since + self.cfg.config_wait))
             }
@@ -741,7 +777,10 @@ impl Link {
     }
 
     fn on_packet(&mut self, now: Instant, packet: ServerPacket<'_>) {
-        let session_open = matches!(self.state, State::Configuring { .. } | State::Ready { .. });
+        let session_open = matches!(
+            self.state,
+            State::Configuring { .. } | State::SwitchingBaud { .. } | State::Ready { .. }
+        );
         let old_session = self.resuming
             && matches!(
                 self.state,
@@ -785,9 +824,23 @@ impl Link {
             State::Configuring { .. } => {
                 if let ServerPacket::Config(c) = packet {
                     self.apply_config(&c);
-                    self.become_ready(now);
+                    match self.cfg.baud {
+                        // ARIA switches only if the robot says it can (AUTOBAUD 2).
+                        Some((cur, to)) if c.auto_baud == 2 && to > cur => {
+                            self.tx.clear();
+                            self.queue(Command::HostBaud(to));
+                            self.cfg.baud = Some((to, to));
+                            self.set_state(State::SwitchingBaud {
+                                since: None,
+                                old: cur,
+                            });
+                        }
+                        _ => self.become_ready(now),
+                    }
                 }
             }
+            // Any packet at the new rate confirms the switch.
+            State::SwitchingBaud { since: Some(_), .. } => self.become_ready(now),
             _ => {}
         }
     }
@@ -847,6 +900,21 @@ impl Link {
                         since,
                         requested: now,
                     });
+                }
+            }
+            State::SwitchingBaud { since: None, .. } => {}
+            State::SwitchingBaud {
+                since: Some(since),
+                old,
+            } => {
+                if now.saturating_since(since) >= Duration::from_millis(900) {
+                    // Nothing at the new rate: back to the old one, as ARIA does.
+                    warn!("link: no answer at the new baud rate, switching back");
+                    self.event(Event::SetBaud(old));
+                    if let Some((_, to)) = self.cfg.baud {
+                        self.cfg.baud = Some((old, to.min(old)));
+                    }
+                    self.become_ready(now);
                 }
             }
             State::Closing { at } => {
@@ -978,6 +1046,11 @@ mod test {
         stale_open: bool,
         /// Report the motors as disabled in the SIP.
         motors_off: bool,
+        /// AUTOBAUD in the CONFIG reply.
+        auto_baud: u8,
+        /// Say nothing for a second after HOSTBAUD (the switch failed).
+        silent_after_hostbaud: bool,
+        silent_until: Option<Instant>,
         next_sip: Instant,
         x: u16,
         /// Every command received, with its time.
@@ -993,6 +1066,9 @@ mod test {
                 open: false,
                 stale_open: false,
                 motors_off: false,
+                auto_baud: 0,
+                silent_after_hostbaud: false,
+                silent_until: None,
                 next_sip: Instant::ZERO,
                 x: 0,
                 log: Vec::new(),
@@ -1058,6 +1134,9 @@ mod test {
                             self.open = false;
                             self.stale_open = false;
                         }
+                        (Command::HostBaud(_), true) if self.silent_after_hostbaud => {
+                            self.silent_until = Some(now + Duration::from_millis(1200));
+                        }
                         (Command::Config(_), true) if self.config => {
                             let c = Config {
                                 trans_vel_top_mm_s: 1200,
@@ -1072,6 +1151,7 @@ mod test {
                                 rot_decel_deg_s2: 100,
                                 front_sonar: 1,
                                 rear_sonar: 0,
+                                auto_baud: self.auto_baud,
                                 ..Config::default()
                             };
                             let n = c.emit(&mut buf).unwrap();
@@ -1085,6 +1165,9 @@ mod test {
         }
 
         fn tick(&mut self, now: Instant) -> Vec<u8> {
+            if self.silent_until.is_some_and(|t| now < t) {
+                return Vec::new();
+            }
             if self.open && self.alive && now >= self.next_sip {
                 self.next_sip = now + Duration::from_millis(100);
                 return self.sip();
@@ -1466,6 +1549,65 @@ mod test {
             !srv.log[from..]
                 .iter()
                 .any(|c| c.1 == emit(Command::Enable(true)))
+        );
+    }
+
+    #[test]
+    fn serial_link_switches_baud_after_config_like_aria() {
+        let cfg = LinkConfig {
+            baud: Some((0, 2)),
+            ..LinkConfig::default()
+        };
+        let mut link = Link::new(cfg);
+        let mut srv = FakeServer::new();
+        srv.auto_baud = 2;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 1500);
+        assert!(link.is_ready(), "{}", link.state());
+        let cmds = srv.commands();
+        let hostbaud = cmds
+            .iter()
+            .position(|c| c.1 == emit(Command::HostBaud(2)))
+            .expect("HOSTBAUD sent");
+        assert_eq!(cmds[hostbaud + 1].1, emit(Command::Pulse));
+        let mut events = Vec::new();
+        while let Some(e) = link.take_event() {
+            events.push(e);
+        }
+        assert_eq!(events, [Event::SetBaud(2), Event::Connected]);
+        // A robot that cannot switch (AUTOBAUD 0) is left alone; so is TCP (baud None).
+        let mut link = Link::new(cfg);
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 1500);
+        assert!(link.is_ready());
+        assert!(
+            !srv.commands()
+                .iter()
+                .any(|c| c.1[3] == crate::wire::command_id::HOSTBAUD)
+        );
+    }
+
+    #[test]
+    fn silent_after_the_baud_switch_falls_back() {
+        let cfg = LinkConfig {
+            baud: Some((0, 2)),
+            ..LinkConfig::default()
+        };
+        let mut link = Link::new(cfg);
+        let mut srv = FakeServer::new();
+        srv.auto_baud = 2;
+        srv.silent_after_hostbaud = true;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 3000);
+        let mut events = Vec::new();
+        while let Some(e) = link.take_event() {
+            events.push(e);
+        }
+        assert_eq!(
+            events.get(..3),
+            Some(&[Event::SetBaud(2), Event::SetBaud(0), Event::Connected][..]),
+            "{events:?}"
         );
     }
 

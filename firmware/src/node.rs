@@ -406,6 +406,11 @@ impl<R: Real> Node<R> {
         self.poll(now);
     }
 
+    /// Return the ARIA link's next event (a board must act on [`crate::link::Event::SetBaud`]).
+    pub fn take_link_event(&mut self) -> Option<crate::link::Event> {
+        self.link.take_event()
+    }
+
     /// Stop and leave the robot as ARIA does (VEL 0, RVEL 0, ENABLE 0, then CLOSE); keep
     /// calling [`Self::poll_aria`] for a few hundred ms so the bytes go out.
     pub fn shutdown(&mut self, now: Instant) {

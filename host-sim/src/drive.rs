@@ -17,6 +17,7 @@ use protocol::{Phase, PointMm};
 use serde::Serialize;
 
 use crate::aria::hex;
+use crate::report::RobotReport;
 use crate::scenario::Scenario;
 use crate::sim::{SIM_KEY, mission};
 
@@ -50,28 +51,36 @@ pub struct DriveOptions {
     pub verbose: bool,
 }
 
-/// The outcome of a drive.
+/// The outcome of a drive: the same shape as `run`'s report, one robot, with what a real
+/// robot cannot tell (contacts, clearances, the true pose) left null.
 #[derive(Debug, Clone, Serialize)]
 pub struct DriveReport {
-    /// Robot id.
-    pub id: u8,
-    /// Model subtype the robot announced.
-    pub model: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// No seed: this was the real world (or a server's).
+    pub seed: Option<u64>,
     /// Arrived (by its own odometry) before the time ran out.
-    pub reached: bool,
-    /// The goal it drove to, m.
-    pub goal: Option<[f64; 2]>,
-    /// Final pose by odometry: x, y m, heading rad.
-    #[serde(rename = "final")]
-    pub final_pose: Option<[f64; 3]>,
-    /// Distance from the goal at the end, by odometry, m.
-    pub final_error_m: Option<f64>,
-    /// Time it took, s.
+    pub success: bool,
+    /// Wall time driven, s.
     pub duration_s: f64,
+    /// Time to the goal, s.
+    pub makespan_s: Option<f64>,
+    /// Unknown on a real robot.
+    pub collisions: Option<u32>,
+    /// Unknown on a real robot.
+    pub min_robot_clearance_m: Option<f64>,
+    /// Unknown on a real robot.
+    pub min_obstacle_clearance_m: Option<f64>,
+    /// Wall time, s.
+    pub sim_wall_s: f64,
+    /// Real time.
+    pub real_time_factor: f64,
     /// Radio frames in / refused / out.
-    pub frames: [u32; 3],
+    pub radio_frames: [u32; 3],
     /// Serial or TCP packets that failed their checksum or framing.
     pub bad_packets: u32,
+    /// The robot (final pose and errors by its own odometry).
+    pub robots: Vec<RobotReport>,
     /// Trace: t s, x m, y m, θ rad, phase.
     #[serde(skip)]
     pub trace: Vec<(f64, f64, f64, f64, Phase)>,
@@ -124,6 +133,14 @@ impl Port {
         }
     }
 
+    /// Set the serial port's rate to a HOSTBAUD code (TCP ignores it).
+    fn set_baud_code(&mut self, code: u8) -> Result<(), String> {
+        if let Port::Serial(s) = self {
+            s.set_baud_rate(baud_of(code)).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
     fn write_all(&mut self, bytes: &[u8]) -> Result<(), String> {
         let r = match self {
             Port::Tcp(s) => write_nb(s, bytes),
@@ -131,6 +148,13 @@ impl Port {
         };
         r.map_err(|e| e.to_string())
     }
+}
+
+/// HOSTBAUD codes (spec §1).
+const BAUDS: [u32; 5] = [9600, 19200, 38400, 57600, 115200];
+
+fn baud_of(code: u8) -> u32 {
+    BAUDS.get(usize::from(code)).copied().unwrap_or(9600)
 }
 
 /// Write everything to a non-blocking socket, waiting briefly when it is full.
@@ -190,7 +214,12 @@ pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
 
 /// Drive until arrived (and held for a second), the time is up, or `stop` says so.
 pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<DriveReport, String> {
-    let mut node = Node::<Fx>::new(node_config(&opts.scenario, opts.id)?);
+    let mut cfg = node_config(&opts.scenario, opts.id)?;
+    if let Endpoint::Serial(_, baud) = &opts.endpoint {
+        // Switch to 38400 after CONFIG, as ARIA does with a P3 (SwitchToBaudRate).
+        cfg.link.baud = BAUDS.iter().position(|b| b == baud).map(|c| (c as u8, 2));
+    }
+    let mut node = Node::<Fx>::new(cfg);
     let mut port = Port::open(&opts.endpoint)?;
     let udp = match &opts.udp_listen {
         Some(a) => {
@@ -248,6 +277,18 @@ pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<Driv
                 let _ = writeln!(f, "C: {}", hex(&buf[..n]));
             }
             port.write_all(&buf[..n])?;
+        }
+        while let Some(e) = node.take_link_event() {
+            if let firmware::link::Event::SetBaud(code) = e {
+                if opts.verbose {
+                    println!(
+                        "{t:7.2} s  robot {}  serial port to {} baud",
+                        opts.id,
+                        baud_of(code)
+                    );
+                }
+                port.set_baud_code(code)?;
+            }
         }
         while let Some(n) = node.poll_radio(now, &mut buf) {
             if let Some(u) = &udp {
@@ -324,32 +365,48 @@ pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<Driv
             std::thread::sleep(WallDuration::from_millis(5));
         }
     }
-    let pose = node.pose();
     let goal = node
         .goal()
         .map(|g| [f64::from(g.x_mm) / 1000.0, f64::from(g.y_mm) / 1000.0]);
-    let final_pose = pose.map(|p| {
-        [
-            f64::from(p.x_mm) / 1000.0,
-            f64::from(p.y_mm) / 1000.0,
-            f64::from(p.th_mrad) / 1000.0,
-        ]
-    });
+    let final_pos = node
+        .pose()
+        .map(|p| [f64::from(p.x_mm) / 1000.0, f64::from(p.y_mm) / 1000.0]);
+    let err = match (goal, final_pos) {
+        (Some(g), Some(p)) => (p[0] - g[0]).hypot(p[1] - g[1]),
+        _ => f64::NAN,
+    };
+    let path: f64 = trace
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1).hypot(w[1].2 - w[0].2))
+        .sum();
     let s = node.stats();
     let rx = node.link().stats();
+    let duration_s = t0.elapsed().as_secs_f64();
     Ok(DriveReport {
-        id: opts.id,
-        model: node.link().robot().model.subtype.to_string(),
-        reached,
-        goal,
-        final_pose,
-        final_error_m: match (goal, final_pose) {
-            (Some(g), Some(p)) => Some((p[0] - g[0]).hypot(p[1] - g[1])),
-            _ => None,
-        },
-        duration_s: t0.elapsed().as_secs_f64(),
-        frames: [s.frames_in, s.frames_refused, s.frames_out],
+        scenario: opts.scenario.name.clone(),
+        seed: None,
+        success: reached,
+        duration_s,
+        makespan_s: arrived_since,
+        collisions: None,
+        min_robot_clearance_m: None,
+        min_obstacle_clearance_m: None,
+        sim_wall_s: duration_s,
+        real_time_factor: 1.0,
+        radio_frames: [s.frames_in, s.frames_refused, s.frames_out],
         bad_packets: rx.rx.bad_frames.wrapping_add(rx.malformed),
+        robots: vec![RobotReport {
+            id: opts.id,
+            model: node.link().robot().model.subtype.to_string(),
+            reached,
+            goal: goal.unwrap_or([f64::NAN; 2]),
+            agreed_goal: goal,
+            final_pos: final_pos.unwrap_or([f64::NAN; 2]),
+            final_error_m: err,
+            path_length_m: path,
+            time_to_goal_s: arrived_since,
+            contacts: 0,
+        }],
         trace,
     })
 }

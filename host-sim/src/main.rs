@@ -257,10 +257,12 @@ fn main() -> ExitCode {
                 println!("robot {} ({}) on {addr}", r.id, r.model.subtype);
             }
             let stats = host_sim::serve::run(&mut sim, listeners, &opts, |_| false);
+            let bad: Vec<u32> = sim.robots.iter().map(|r| r.pioneer.bad_frames).collect();
             println!(
-                "served {:.1} s; clients per robot {:?}",
+                "served {:.1} s; clients per robot {:?}; bad packets from clients per robot {bad:?}; {} extra connection(s) refused",
                 sim.now_ms as f64 / 1000.0,
-                stats.clients
+                stats.clients,
+                stats.refused
             );
             Ok(())
         })(),
@@ -302,18 +304,21 @@ fn main() -> ExitCode {
                 host_sim::drive::trace_csv(&rep),
             )
             .map_err(|e| e.to_string())?;
+            let r = &rep.robots[0];
             println!(
-                "robot {id}: {} in {:.1} s, goal {:?}, final {:?}",
-                if rep.reached {
+                "robot {id}: {} in {:.1} s, goal {:?}, final {:?} (by odometry); {} bad packet(s) on the line; radio in/refused/out {:?}",
+                if rep.success {
                     "arrived"
                 } else {
                     "did not arrive"
                 },
                 rep.duration_s,
-                rep.goal,
-                rep.final_pose
+                r.agreed_goal,
+                r.final_pos,
+                rep.bad_packets,
+                rep.radio_frames
             );
-            if rep.reached {
+            if rep.success {
                 Ok(())
             } else {
                 Err("the robot did not arrive".into())

@@ -131,7 +131,9 @@ fn two_drive_processes_agree_over_udp_and_reach_their_goals_through_serve() {
     assert!(b.wait().unwrap().success(), "robot 2 did not arrive");
     // The central answer: the centre of (0,0) − δ1 and (0,3) − δ2 is (0, 1).
     for (id, want) in [(1u8, [0.0, 1.0]), (2, [0.0, 2.0])] {
-        let r = report(&dir, id);
+        let top = report(&dir, id);
+        assert_eq!(top["success"], true);
+        let r = &top["robots"][0];
         assert_eq!(r["reached"], true);
         let g = &r["goal"];
         assert!(
@@ -141,7 +143,7 @@ fn two_drive_processes_agree_over_udp_and_reach_their_goals_through_serve() {
         );
         assert!(r["final_error_m"].as_f64().unwrap() <= 0.10);
         assert!(
-            r["frames"][0].as_u64().unwrap() > 10,
+            top["radio_frames"][0].as_u64().unwrap() > 10,
             "robot {id} heard its neighbour"
         );
     }
@@ -245,7 +247,7 @@ fn drive_over_a_serial_line_with_garbage() {
         "the robot did not arrive over the serial line"
     );
     let r = report(&dir, 1);
-    assert_eq!(r["reached"], true);
+    assert_eq!(r["robots"][0]["reached"], true);
     assert!(
         r["bad_packets"].as_u64().unwrap() > 0,
         "garbage was counted"
