@@ -250,8 +250,11 @@ impl Scenario {
         let mut ids: Vec<u8> = self.robots.iter().map(|r| r.id).collect();
         ids.sort_unstable();
         ids.dedup();
-        if ids.len() != self.robots.len() {
-            return Err("robot ids must be distinct".into());
+        // Ids are one byte on the radio: a crowd of more than 255 reuses them, which is
+        // fine as long as robots sharing an id never hear each other (a radio range).
+        let crowd = self.formation.is_none() && self.radio.range_m > 0.0;
+        if ids.len() != self.robots.len() && !crowd {
+            return Err("robot ids must be distinct (or, beyond 255 robots, set a radio range_m)".into());
         }
         match &self.formation {
             None if self.robots.iter().any(|r| r.goal.is_none()) => {
