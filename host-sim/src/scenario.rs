@@ -254,7 +254,9 @@ impl Scenario {
         // fine as long as robots sharing an id never hear each other (a radio range).
         let crowd = self.formation.is_none() && self.radio.range_m > 0.0;
         if ids.len() != self.robots.len() && !crowd {
-            return Err("robot ids must be distinct (or, beyond 255 robots, set a radio range_m)".into());
+            return Err(
+                "robot ids must be distinct (or, beyond 255 robots, set a radio range_m)".into(),
+            );
         }
         match &self.formation {
             None if self.robots.iter().any(|r| r.goal.is_none()) => {

@@ -15,9 +15,9 @@ use std::rc::Rc;
 use std::time::{Duration as WallDuration, Instant as WallInstant};
 
 use firmware::time::Instant;
-use protocol::{Phase, PointMm};
+use protocol::Phase;
 
-use crate::sim::{Brain, RecordedInput, Sim};
+use crate::sim::{Brain, Sim};
 
 /// Bytes between a TCP client and its robot's simulated controller.
 #[derive(Debug, Default)]
@@ -37,7 +37,6 @@ impl Brain for External {
     fn handle_aria(&mut self, _now: Instant, bytes: &[u8]) {
         self.pipe.borrow_mut().to_client.extend_from_slice(bytes);
     }
-    fn handle_radio(&mut self, _now: Instant, _frame: &[u8]) {}
     fn poll_aria(&mut self, _now: Instant, out: &mut [u8]) -> usize {
         let mut p = self.pipe.borrow_mut();
         let n = p.to_robot.len().min(out.len());
@@ -45,26 +44,11 @@ impl Brain for External {
         p.to_robot.drain(..n);
         n
     }
-    fn poll_radio(&mut self, _now: Instant, _out: &mut [u8]) -> Option<usize> {
-        None
-    }
     fn phase(&self) -> Phase {
         Phase::Driving
     }
-    fn goal(&self) -> Option<PointMm> {
-        None
-    }
-    fn command(&self) -> (f64, f64) {
-        (0.0, 0.0)
-    }
-    fn front(&self) -> f64 {
-        0.0
-    }
     fn poll_at(&self) -> Instant {
         Instant::ZERO
-    }
-    fn recorded_input(&self) -> Option<RecordedInput> {
-        None
     }
 }
 
@@ -73,30 +57,14 @@ struct Idle;
 
 impl Brain for Idle {
     fn handle_aria(&mut self, _now: Instant, _bytes: &[u8]) {}
-    fn handle_radio(&mut self, _now: Instant, _frame: &[u8]) {}
     fn poll_aria(&mut self, _now: Instant, _out: &mut [u8]) -> usize {
         0
-    }
-    fn poll_radio(&mut self, _now: Instant, _out: &mut [u8]) -> Option<usize> {
-        None
     }
     fn phase(&self) -> Phase {
         Phase::Stopped
     }
-    fn goal(&self) -> Option<PointMm> {
-        None
-    }
-    fn command(&self) -> (f64, f64) {
-        (0.0, 0.0)
-    }
-    fn front(&self) -> f64 {
-        0.0
-    }
     fn poll_at(&self) -> Instant {
         Instant::from_millis(u64::MAX)
-    }
-    fn recorded_input(&self) -> Option<RecordedInput> {
-        None
     }
 }
 

@@ -28,25 +28,31 @@ pub const SIM_KEY: Key = Key([0x5A; 32]);
 pub trait Brain {
     /// Bytes from the Pioneer.
     fn handle_aria(&mut self, now: Instant, bytes: &[u8]);
-    /// One radio frame.
-    fn handle_radio(&mut self, now: Instant, frame: &[u8]);
     /// Bytes for the Pioneer.
     fn poll_aria(&mut self, now: Instant, out: &mut [u8]) -> usize;
-    /// A radio frame to send.
-    fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize>;
     /// The phase.
     fn phase(&self) -> Phase;
-    /// The agreed or given goal.
-    fn goal(&self) -> Option<PointMm>;
-    /// The last command: m/s, rad/s.
-    fn command(&self) -> (f64, f64);
-    /// FO of the last avoidance step.
-    fn front(&self) -> f64;
     /// When the node next needs polling (the sans-IO deadline).
     fn poll_at(&self) -> Instant;
+    /// One radio frame (a brain without a radio ignores it).
+    fn handle_radio(&mut self, _now: Instant, _frame: &[u8]) {}
+    /// A radio frame to send.
+    fn poll_radio(&mut self, _now: Instant, _out: &mut [u8]) -> Option<usize> {
+        None
+    }
+    /// The agreed or given goal.
+    fn goal(&self) -> Option<PointMm> {
+        None
+    }
+    /// FO of the last avoidance step.
+    fn front(&self) -> f64 {
+        0.0
+    }
     /// The last avoidance input as plain numbers: x, y, θ, goal x, goal y, speed,
     /// driven (m, rad, m/s), and the 16 ranges (m).
-    fn recorded_input(&self) -> Option<RecordedInput>;
+    fn recorded_input(&self) -> Option<RecordedInput> {
+        None
+    }
 }
 
 /// An avoidance input recorded from a run, in plain numbers.
@@ -76,10 +82,6 @@ impl<R: Real> Brain for Node<R> {
     }
     fn goal(&self) -> Option<PointMm> {
         Node::goal(self)
-    }
-    fn command(&self) -> (f64, f64) {
-        let c = self.last_command();
-        (c.vel_m_s.to_f64(), c.rot_vel_rad_s.to_f64())
     }
     fn front(&self) -> f64 {
         self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
