@@ -18,15 +18,25 @@ pub extern "C" fn fixed_tick(input: &[i32; 23], out: &mut [i32; 2]) {
         decel_m_s2: Fx::from_milli(600),
         rot_accel_rad_s2: Fx::from_milli(1700),
     };
-    let gains = Gains { k_v: Fx::from_milli(500), k_w: Fx::from_milli(1500) };
+    let gains = Gains {
+        k_v: Fx::from_milli(500),
+        k_w: Fx::from_milli(1500),
+    };
     let mut a = Avoider::new(&P3DX_SH, AvoidConfig::paper(1), gains, lim);
     let mut range_m = [None; 16];
     for (r, &mm) in range_m.iter_mut().zip(&input[7..]) {
         *r = (mm >= 0).then(|| Fx::from_milli(mm));
     }
     let o = a.step(&AvoidInput {
-        pose: Pose { x_m: Fx::from_milli(input[0]), y_m: Fx::from_milli(input[1]), th_rad: Fx::from_milli(input[2]) },
-        goal: Point { x_m: Fx::from_milli(input[3]), y_m: Fx::from_milli(input[4]) },
+        pose: Pose {
+            x_m: Fx::from_milli(input[0]),
+            y_m: Fx::from_milli(input[1]),
+            th_rad: Fx::from_milli(input[2]),
+        },
+        goal: Point {
+            x_m: Fx::from_milli(input[3]),
+            y_m: Fx::from_milli(input[4]),
+        },
         vel_m_s: Fx::from_milli(input[5]),
         range_m,
         driven_m: Fx::from_milli(input[6]),
