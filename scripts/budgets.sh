@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Budgets of the board binaries, measured in QEMU: flash (.text + .rodata + .data) and RAM
+# (.data + .bss + the stack actually used, by stack painting) of the tick benchmark,
+# instructions per control tick (SIP in → commands out) on thumbv7em (f32 Node) and
+# thumbv6m (Q16.16 Node), and the panic paths left in the release binary.
+#   scripts/budgets.sh          compare with firmware/board-qemu/budgets.txt (fail on growth)
+#   scripts/budgets.sh --write  measure and rewrite that file
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/host: //p')/bin"
+command -v qemu-system-arm >/dev/null || { echo "qemu-system-arm is required" >&2; exit 1; }
+file=firmware/board-qemu/budgets.txt
+tmp=$(mktemp -d)
+out="$tmp/budgets.txt"
+echo "# measured by scripts/budgets.sh; goals: 32 KiB flash / 8 KiB RAM (M0), <= 8000 insns/tick (M0), <= 3000 (M4F)" > "$out"
+for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
+  (cd firmware/board-qemu && cargo build --release -q --bin tick_bench --target "$target" --target-dir target)
+  elf=firmware/board-qemu/target/$target/release/tick_bench
+  read -r text data bss <<<"$("$bin/llvm-size" -A "$elf" | awk '
+    $1==".text"||$1==".rodata"||$1==".vector_table"{t+=$2} $1==".data"{d+=$2} $1==".bss"||$1==".uninit"{b+=$2}
+    END{print t+0, d+0, b+0}')"
+  log="$tmp/$target.log"
+  report=$(timeout 120 qemu-system-arm -machine mps2-an386 -nographic -monitor none \
+    -semihosting-config enable=on,target=native -serial null -d exec,nochain,in_asm -D "$log" -kernel "$elf")
+  stack=$(sed -n 's/.*stack-used \([0-9]*\).*/\1/p' <<<"$report")
+  start=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_start"{print $1}')
+  stop=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_stop"{print $1}')
+  read -r windows lo hi mean <<<"$(python3 scripts/count-insns.py "$log" "$start" "$stop")"
+  panics=$("$bin/llvm-nm" --defined-only "$elf" | awk '{print $3}' | grep -ciE 'panic' || true)
+  {
+    echo "$target flash_bytes $((text + data))"
+    echo "$target ram_static_bytes $((data + bss))"
+    echo "$target stack_used_bytes $stack"
+    echo "$target insns_per_tick_mean $mean"
+    echo "$target insns_per_tick_max $hi"
+    echo "$target panic_symbols $panics"
+  } >> "$out"
+  rm -f "$log"
+done
+cat "$out"
+if [ "${1:-}" = "--write" ]; then
+  cp "$out" "$file"
+  echo "wrote $file"
+  exit 0
+fi
+[ -f "$file" ] || { echo "no $file: run scripts/budgets.sh --write" >&2; exit 1; }
+# Fail when a figure grows more than 3 % over the committed one.
+awk 'NR==FNR { if ($1 !~ /^#/) want[$1" "$2]=$3; next }
+     $1 !~ /^#/ { k=$1" "$2; if ((k in want) && $3 > want[k] * 1.03 + 16) { print "over budget: " k " " $3 " > " want[k]; bad=1 } }
+     END { exit bad }' "$file" "$out"
+echo "within the committed budgets"
