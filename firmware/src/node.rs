@@ -14,7 +14,6 @@
 //! consensus (eq. 1 on hand points, eq. 5 to wheel commands) from neighbour-state
 //! messages instead of driving to agreed goals.
 
-use heapless::Deque;
 use protocol::{
     Endpoint, FleetCommand, Key, MAX_ROBOTS, Message, Mission, NeighbourState, OPERATOR_ID, Phase,
     PointMm, PointUm,
@@ -185,7 +184,6 @@ pub struct Node<R: Real> {
     last_tick: Option<Instant>,
     neighbours: [Option<(NeighbourState, Instant)>; MAX_ROBOTS],
     next_state: Instant,
-    outbox: Deque<Message, 8>,
     last_output: Option<AvoidOutput<R>>,
     last_input: Option<AvoidInput<R>>,
     last_cmd: Twist<R>,
@@ -235,7 +233,6 @@ impl<R: Real> Node<R> {
             last_tick: None,
             neighbours: [None; MAX_ROBOTS],
             next_state: Instant::ZERO,
-            outbox: Deque::new(),
             last_output: None,
             last_input: None,
             last_cmd: Twist::zero(),
@@ -430,19 +427,15 @@ impl<R: Real> Node<R> {
     pub fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize> {
         self.ensure_started(now);
         self.poll(now);
-        if let Some(a) = self.agreement.as_mut()
-            && !self.outbox.is_full()
-            && let Some(g) = a.poll_message(now)
-        {
-            let _ = self.outbox.push_back(Message::ConsensusGoal(g));
-        }
-        if now >= self.next_state && !self.outbox.is_full() {
+        // One frame per call: a consensus round first, then our state when it is due.
+        let msg = if let Some(g) = self.agreement.as_mut().and_then(|a| a.poll_message(now)) {
+            Message::ConsensusGoal(g)
+        } else if now >= self.next_state {
             self.next_state = now + self.cfg.state_period;
-            let _ = self
-                .outbox
-                .push_back(Message::NeighbourState(self.state_message(now)));
-        }
-        let msg = self.outbox.pop_front()?;
+            Message::NeighbourState(self.state_message(now))
+        } else {
+            return None;
+        };
         match self.radio.seal(&msg, out) {
             Ok(n) => {
                 self.stats.frames_out = self.stats.frames_out.wrapping_add(1);
