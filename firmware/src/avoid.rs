@@ -211,6 +211,10 @@ pub struct Avoider<R> {
     turn_left: Option<bool>,
     /// P control is turning the long way round, to the left if true.
     long_way: Option<bool>,
+    /// 1 / lateral ramp, 1 / front ramp, 1 / side ramp.
+    inv_lat: R,
+    inv_front: R,
+    inv_side: R,
 }
 
 /// Half the beam width, milliradians (30° beam).
@@ -226,6 +230,15 @@ fn ramp<R: Real>(x: R, full: R, zero: R) -> R {
         R::ZERO
     } else {
         (zero - x) / (zero - full)
+    }
+}
+
+/// [`ramp`] with the width's reciprocal precomputed: no division (64-bit on a Cortex-M0).
+fn ramp_inv<R: Real>(x: R, full: R, inv_width: R) -> R {
+    if x <= full {
+        R::ONE
+    } else {
+        (R::ONE - (x - full) * inv_width).max(R::ZERO)
     }
 }
 
@@ -279,6 +292,9 @@ impl<R: Real> Avoider<R> {
             half_beam_sin: half_beam.sin(),
             turn_left: None,
             long_way: None,
+            inv_lat: R::ONE / cfg.lateral_ramp_m,
+            inv_front: R::ONE / cfg.front_ramp_m,
+            inv_side: R::ONE / cfg.side_ramp_m,
         }
     }
 
@@ -350,7 +366,6 @@ impl<R: Real> Avoider<R> {
         let v_now = input.vel_m_s.max(p.cmd.vel_m_s.min(self.lim.vel_max_m_s));
         let inner = self.front_inner_m(v_now);
         let lat_full = self.half_width_m + c.lateral_margin_m;
-        let c_lat_ramp = c.lateral_ramp_m;
 
         // Front corridor.
         let mut front = R::ZERO;
@@ -366,12 +381,12 @@ impl<R: Real> Avoider<R> {
             if px <= R::ZERO {
                 continue;
             }
-            let mu_lat = ramp(py.abs(), lat_full, lat_full + c.lateral_ramp_m);
+            let mu_lat = ramp_inv(py.abs(), lat_full, self.inv_lat);
             if mu_lat <= R::ZERO {
                 continue;
             }
             let clear = px - self.front_m;
-            let mu = mu_lat.min(ramp(clear, inner, inner + c.front_ramp_m));
+            let mu = mu_lat.min(ramp_inv(clear, inner, self.inv_front));
             if py.abs() <= lat_full {
                 nearest_clear = nearest_clear.min(clear);
             }
@@ -400,7 +415,7 @@ impl<R: Real> Avoider<R> {
                     (R::ONE, R::ZERO)
                 };
                 let gap = dist - self.footprint_m(ux, uy);
-                m = m.max(ramp(gap, c.side_inner_m, c.side_inner_m + c.side_ramp_m));
+                m = m.max(ramp_inv(gap, c.side_inner_m, self.inv_side));
             }
             m
         };
@@ -409,7 +424,8 @@ impl<R: Real> Avoider<R> {
 
         // TP: turning toward the goal is possible unless a turn is needed and that side is
         // blocked.
-        let deg = |d: i32| R::from_int(d) * R::PI / R::from_int(180);
+        // Degrees as milliradians (no division per tick).
+        let deg = |d: i32| R::from_milli(d * 17_453 / 1000);
         let err = p.heading_err_rad;
         let turn_needed = R::ONE - ramp(err.abs(), deg(10), deg(25));
         let goal_side = if err > R::ZERO { left } else { right };
@@ -442,7 +458,7 @@ impl<R: Real> Avoider<R> {
                         continue;
                     }
                     let lateral = (px * uy - py * ux).abs();
-                    blocked = blocked.max(ramp(lateral, lat_full, lat_full + c_lat_ramp));
+                    blocked = blocked.max(ramp_inv(lateral, lat_full, self.inv_lat));
                 }
             }
             R::ONE - blocked

@@ -245,12 +245,10 @@ impl Real for Fx {
     const ONE: Fx = Fx(1 << FRAC);
     const PI: Fx = Fx(PI_BITS as i32);
     fn from_milli(v: i32) -> Fx {
-        let n = i64::from(v) * ONE_BITS;
-        sat(if n >= 0 {
-            (n + 500) / 1000
-        } else {
-            (n - 500) / 1000
-        })
+        // v × 65.536 by multiply and shift (2^32 / 1000 = 4294967.296): no 64-bit
+        // division, which a Cortex-M0 does in software. Within half an LSB of exact for
+        // |v| up to 10^6.
+        sat((i64::from(v) * 4_294_967 + (1 << 15)) >> FRAC)
     }
     fn from_int(v: i32) -> Fx {
         sat(i64::from(v) * ONE_BITS)

@@ -629,7 +629,7 @@ impl<R: Real> Node<R> {
             if slot.at != self.sonar_seen[i].0 {
                 self.sonar_seen[i] = (slot.at, self.driven_m, pose.th_rad);
             }
-            let range: R = R::from_int(i32::from(slot.range_mm.min(5000))) / R::from_int(1000);
+            let range: R = R::from_milli(i32::from(slot.range_mm.min(5000)));
             match slot.age(now) {
                 Some(age) if age <= self.cfg.sonar_max_age => {
                     *out = Some(range);
