@@ -26,9 +26,10 @@ fn board_dir() -> PathBuf {
 fn qemu_firmware_completes_case1_with_host_sim() {
     // Build the board binary (its own package, its own target).
     let status = Command::new(env!("CARGO"))
-        .args(["build", "--release", "--quiet"])
+        .args(["build", "--release", "--quiet", "--target-dir", "target"])
         .current_dir(board_dir())
         .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_TARGET_DIR")
         .status()
         .expect("cargo");
     assert!(status.success(), "board-qemu did not build");
@@ -64,6 +65,7 @@ fn qemu_firmware_completes_case1_with_host_sim() {
         .arg("-kernel")
         .arg(&elf)
         .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .expect("qemu-system-arm is required for the QEMU suite (apt-get install qemu-system-arm)");
     let status = loop {
@@ -80,6 +82,7 @@ fn qemu_firmware_completes_case1_with_host_sim() {
         use std::io::Read;
         let mut s = String::new();
         qemu.stdout.take().unwrap().read_to_string(&mut s).unwrap();
+        qemu.stderr.take().unwrap().read_to_string(&mut s).unwrap();
         s
     };
     println!("{out}");
