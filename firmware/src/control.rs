@@ -38,6 +38,20 @@ pub struct Limits<R> {
     pub rot_accel_rad_s2: R,
 }
 
+impl<R: Real> Limits<R> {
+    /// The operating limits of the paper's experiments on a P3-DX: 0.4 m/s, 1 rad/s,
+    /// 0.3 / 0.6 m/s² and 1.7 rad/s² (the robot's own ramps).
+    pub fn paper() -> Self {
+        Limits {
+            vel_max_m_s: R::from_milli(400),
+            rot_vel_max_rad_s: R::from_milli(1000),
+            accel_m_s2: R::from_milli(300),
+            decel_m_s2: R::from_milli(600),
+            rot_accel_rad_s2: R::from_milli(1700),
+        }
+    }
+}
+
 /// P-controller gains.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gains<R> {
@@ -45,6 +59,16 @@ pub struct Gains<R> {
     pub k_v: R,
     /// k_ω, 1/s.
     pub k_w: R,
+}
+
+impl<R: Real> Gains<R> {
+    /// The gains used for the paper's experiments: k_v 0.5, k_ω 1.5.
+    pub fn paper() -> Self {
+        Gains {
+            k_v: R::from_milli(500),
+            k_w: R::from_milli(1500),
+        }
+    }
 }
 
 /// A velocity command.
@@ -386,13 +410,7 @@ mod test {
             k_w: Fx::from_milli(1500),
         };
         let lf = lim();
-        let lx = Limits {
-            vel_max_m_s: Fx::from_milli(400),
-            rot_vel_max_rad_s: Fx::from_milli(1000),
-            accel_m_s2: Fx::from_milli(300),
-            decel_m_s2: Fx::from_milli(600),
-            rot_accel_rad_s2: Fx::from_milli(1700),
-        };
+        let lx = Limits::<Fx>::paper();
         for i in 0..400 {
             let a = i as f64 * 0.0157;
             let (px, py, th) = (a.cos() * 2.0, a.sin() * 1.3, a * 3.1);

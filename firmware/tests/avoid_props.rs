@@ -19,20 +19,11 @@ fn cfg() -> Config {
 }
 
 fn lim<R: Real>() -> Limits<R> {
-    Limits {
-        vel_max_m_s: R::from_milli(400),
-        rot_vel_max_rad_s: R::from_milli(1000),
-        accel_m_s2: R::from_milli(300),
-        decel_m_s2: R::from_milli(600),
-        rot_accel_rad_s2: R::from_milli(1700),
-    }
+    Limits::paper()
 }
 
 fn gains<R: Real>() -> Gains<R> {
-    Gains {
-        k_v: R::from_milli(500),
-        k_w: R::from_milli(1500),
-    }
+    Gains::paper()
 }
 
 fn avoider<R: Real>(model: &RobotModel, n: u8) -> Avoider<R> {

@@ -88,17 +88,8 @@ fn avoid_input<R: Real>() -> AvoidInput<R> {
 }
 
 fn bench_avoid<R: Real>(c: &mut Criterion, name: &str) {
-    let lim = Limits {
-        vel_max_m_s: R::from_milli(400),
-        rot_vel_max_rad_s: R::from_milli(1000),
-        accel_m_s2: R::from_milli(300),
-        decel_m_s2: R::from_milli(600),
-        rot_accel_rad_s2: R::from_milli(1700),
-    };
-    let gains = Gains {
-        k_v: R::from_milli(500),
-        k_w: R::from_milli(1500),
-    };
+    let lim = Limits::paper();
+    let gains = Gains::paper();
     let mut a = Avoider::new(&P3DX_SH, AvoidConfig::paper(1), gains, lim);
     let input = avoid_input::<R>();
     c.bench_function(name, |b| b.iter(|| black_box(a.step(black_box(&input)))));

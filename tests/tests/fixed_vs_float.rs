@@ -9,22 +9,8 @@ use host_sim::scenario::Scenario;
 use host_sim::sim::{RecordedInput, Sim};
 
 fn avoider<R: Real>(model: &'static firmware::model::RobotModel, n: u8) -> Avoider<R> {
-    let lim = Limits {
-        vel_max_m_s: R::from_milli(400),
-        rot_vel_max_rad_s: R::from_milli(1000),
-        accel_m_s2: R::from_milli(300),
-        decel_m_s2: R::from_milli(600),
-        rot_accel_rad_s2: R::from_milli(1700),
-    };
-    Avoider::new(
-        model,
-        AvoidConfig::paper(n),
-        Gains {
-            k_v: R::from_milli(500),
-            k_w: R::from_milli(1500),
-        },
-        lim,
-    )
+    let lim = Limits::paper();
+    Avoider::new(model, AvoidConfig::paper(n), Gains::paper(), lim)
 }
 
 fn input<R: Real>(r: &RecordedInput, q: impl Fn(f64) -> R) -> AvoidInput<R> {

@@ -11,17 +11,8 @@ use firmware::model::P3DX_SH;
 /// mm (negative = stale). `out`: v mm/s, ω mrad/s.
 #[unsafe(no_mangle)]
 pub extern "C" fn fixed_tick(input: &[i32; 23], out: &mut [i32; 2]) {
-    let lim = Limits {
-        vel_max_m_s: Fx::from_milli(400),
-        rot_vel_max_rad_s: Fx::from_milli(1000),
-        accel_m_s2: Fx::from_milli(300),
-        decel_m_s2: Fx::from_milli(600),
-        rot_accel_rad_s2: Fx::from_milli(1700),
-    };
-    let gains = Gains {
-        k_v: Fx::from_milli(500),
-        k_w: Fx::from_milli(1500),
-    };
+    let lim = Limits::paper();
+    let gains = Gains::paper();
     let mut a = Avoider::new(&P3DX_SH, AvoidConfig::paper(1), gains, lim);
     let mut range_m = [None; 16];
     for (r, &mm) in range_m.iter_mut().zip(&input[7..]) {
