@@ -10,8 +10,8 @@ use firmware::model::RobotModel;
 use firmware::odometry::normalize_4096;
 use firmware::time::{Duration, Instant};
 use firmware::wire::{
-    Command, Config, Flags, Receiver, ServerPacket, Sip, SipIo, SipTail, SonarReading,
-    StallBumpers, Sync2Reply,
+    Command, Config, Flags, Receiver, ServerPacket, Sip, SipTail, SonarReading, StallBumpers,
+    Sync2Reply,
 };
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -577,24 +577,7 @@ impl SimPioneer {
             flags: Flags(flags),
             compass_2deg: 0,
             sonar,
-            tail: SipTail {
-                io: Some(SipIo {
-                    grip_state: 0,
-                    anport: 0,
-                    analog: 0,
-                    digin: 0xFF,
-                    digout: 0xFF,
-                }),
-                battery_x10_dv: Some(130),
-                charge_stage: Some(0),
-                rot_vel_ddeg_s: Some((self.rot_vel.to_degrees() * 10.0).round() as i16),
-                fault_flags: Some(0),
-                lat_vel_mm_s: Some(0),
-                temperature_c: Some(-127),
-                state_of_charge_pct: Some(0),
-                timestamp_us: None,
-                flags3: None,
-            },
+            tail: SipTail::mobilesim(130, (self.rot_vel.to_degrees() * 10.0).round() as i16),
         };
         self.emit(ServerPacket::Sip(sip));
     }

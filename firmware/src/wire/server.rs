@@ -317,6 +317,30 @@ impl Sip {
 }
 
 impl SipTail {
+    /// Every group up to the state of charge, as MobileSim sends it: no gripper or analog,
+    /// digital I/O 0xFF, not charging, no faults, no lateral speed, no temperature (−127),
+    /// no state of charge; with the given battery voltage (0.1 V) and turn rate (0.1 °/s).
+    pub const fn mobilesim(battery_x10_dv: u16, rot_vel_ddeg_s: i16) -> Self {
+        SipTail {
+            io: Some(SipIo {
+                grip_state: 0,
+                anport: 0,
+                analog: 0,
+                digin: 0xFF,
+                digout: 0xFF,
+            }),
+            battery_x10_dv: Some(battery_x10_dv),
+            charge_stage: Some(0),
+            rot_vel_ddeg_s: Some(rot_vel_ddeg_s),
+            fault_flags: Some(0),
+            lat_vel_mm_s: Some(0),
+            temperature_c: Some(-127),
+            state_of_charge_pct: Some(0),
+            timestamp_us: None,
+            flags3: None,
+        }
+    }
+
     fn parse(r: &mut Reader<'_>) -> Self {
         let mut t = SipTail::default();
         // Each group is read only while its bytes are there (ARIA's rule).
@@ -731,24 +755,7 @@ mod test {
             flags: Flags(0x001F),
             compass_2deg: 0,
             sonar,
-            tail: SipTail {
-                io: Some(SipIo {
-                    grip_state: 0,
-                    anport: 0,
-                    analog: 0,
-                    digin: 0xFF,
-                    digout: 0xFF,
-                }),
-                battery_x10_dv: Some(130),
-                charge_stage: Some(0),
-                rot_vel_ddeg_s: Some(16),
-                fault_flags: Some(0),
-                lat_vel_mm_s: Some(0),
-                temperature_c: Some(-127),
-                state_of_charge_pct: Some(0),
-                timestamp_us: None,
-                flags3: None,
-            },
+            tail: SipTail::mobilesim(130, 16),
         }
     }
 
