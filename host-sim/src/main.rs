@@ -1,5 +1,6 @@
 //! `host-sim`: run the paper's experiments against simulated Pioneers, and ARIA tools.
 use std::io::{IsTerminal, Read, Write};
+use std::net::TcpListener;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant as WallClock;
@@ -59,6 +60,10 @@ enum Cmd {
         /// Record each client's bytes both ways in FILE.<robot id>.
         #[arg(long)]
         log_bytes: Option<PathBuf>,
+        /// Also give each robot a radio socket (robot k on RADIO_PORT + k − 1): protocol
+        /// frames as a COBS byte stream, bridged to the simulated air.
+        #[arg(long)]
+        radio_port: Option<u16>,
     },
     /// Run one robot's firmware on this machine against a real Pioneer (serial) or an
     /// ARCOS TCP endpoint (MobileSim, `serve`), neighbours over UDP.
@@ -239,6 +244,7 @@ fn main() -> ExitCode {
             speed,
             duration,
             log_bytes,
+            radio_port,
         } => (|| {
             let sc = Scenario::load(&scenario)?;
             let seed = sc.seed;
@@ -249,12 +255,19 @@ fn main() -> ExitCode {
                 duration_s: duration,
                 speed,
                 log_bytes,
+                radio_port,
             };
             let listeners = host_sim::serve::bind(&sim, &opts)
                 .map_err(|e| format!("{}:{port}: {e}", opts.host))?;
-            for (r, l) in sim.robots.iter().zip(&listeners) {
+            for (k, (r, l)) in sim.robots.iter().zip(&listeners.aria).enumerate() {
                 let addr = l.local_addr().map_err(|e| e.to_string())?;
-                println!("robot {} ({}) on {addr}", r.id, r.model.subtype);
+                match listeners.radio.get(k).map(TcpListener::local_addr) {
+                    Some(Ok(radio)) => println!(
+                        "robot {} ({}) on {addr}, radio on {radio}",
+                        r.id, r.model.subtype
+                    ),
+                    _ => println!("robot {} ({}) on {addr}", r.id, r.model.subtype),
+                }
             }
             let stats = host_sim::serve::run(&mut sim, listeners, &opts, |_| false);
             let bad: Vec<u32> = sim.robots.iter().map(|r| r.pioneer.bad_frames).collect();
@@ -264,6 +277,12 @@ fn main() -> ExitCode {
                 stats.clients,
                 stats.refused
             );
+            if opts.radio_port.is_some() {
+                println!(
+                    "radio frames from clients per robot {:?}, to clients {:?}, bad {:?}",
+                    stats.radio_in, stats.radio_out, stats.radio_bad
+                );
+            }
             Ok(())
         })(),
         Cmd::Drive {

@@ -209,6 +209,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../scenarios/hand-position.toml"),
     ),
     ("case1", include_str!("../scenarios/case1.toml")),
+    (
+        "case1-consensus",
+        include_str!("../scenarios/case1-consensus.toml"),
+    ),
     ("case2", include_str!("../scenarios/case2.toml")),
     ("case3", include_str!("../scenarios/case3.toml")),
 ];

@@ -7,6 +7,13 @@
 //! the session (motors off, the robot stops) and the robot waits for the next client.
 //!
 //! An ARIA program connects with `-rh 127.0.0.1 -rrtp 8101`.
+//!
+//! With a radio port, robot k's radio also listens on `radio_port + k − 1`: protocol frames
+//! as a COBS byte stream (each frame COBS-encoded and ended by `0x00`, the framing of
+//! `protocol::stream`), as a radio modem on a UART would carry them. Frames a client writes
+//! go on the simulated air from its robot's position (range, loss and latency apply);
+//! frames the air delivers to that robot are written to the client. The radio socket
+//! bridges for a robot that an ARIA client drives; an internal Node keeps its own radio.
 
 use std::cell::RefCell;
 use std::io::{ErrorKind, Read, Write};
@@ -16,6 +23,7 @@ use std::time::{Duration as WallDuration, Instant as WallInstant};
 
 use firmware::time::Instant;
 use protocol::Phase;
+use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
 
 use crate::sim::{Brain, Sim};
 
@@ -28,12 +36,41 @@ struct Pipe {
     to_client: Vec<u8>,
 }
 
-/// A robot driven from outside: the Brain slot passes bytes to and from a socket.
+/// Frames between a radio client and the simulated air.
+#[derive(Debug, Default)]
+struct RadioPipe {
+    /// Decoded frames from the client, to broadcast.
+    to_air: std::collections::VecDeque<Vec<u8>>,
+    /// COBS stream bytes for the client.
+    to_client: Vec<u8>,
+    /// Frames from the client onto the air.
+    frames_in: u64,
+    /// Frames from the air for the client.
+    frames_out: u64,
+}
+
+/// A robot driven from outside: the Brain slot passes bytes to and from sockets.
 struct External {
     pipe: Rc<RefCell<Pipe>>,
+    radio: Rc<RefCell<RadioPipe>>,
 }
 
 impl Brain for External {
+    fn handle_radio(&mut self, _now: Instant, frame: &[u8]) {
+        let mut r = self.radio.borrow_mut();
+        let mut enc = [0u8; MAX_STREAM_FRAME_LEN];
+        if let Ok(n) = encode_stream(frame, &mut enc) {
+            r.to_client.extend_from_slice(&enc[..n]);
+            r.frames_out += 1;
+        }
+    }
+    fn poll_radio(&mut self, _now: Instant, out: &mut [u8]) -> Option<usize> {
+        let mut r = self.radio.borrow_mut();
+        let f = r.to_air.pop_front()?;
+        let n = f.len().min(out.len());
+        out[..n].copy_from_slice(&f[..n]);
+        Some(n)
+    }
     fn handle_aria(&mut self, _now: Instant, bytes: &[u8]) {
         self.pipe.borrow_mut().to_client.extend_from_slice(bytes);
     }
@@ -81,6 +118,19 @@ pub struct ServeOptions {
     pub speed: f64,
     /// Record every client's bytes both ways in `FILE.<robot id>` (`aria decode` reads it).
     pub log_bytes: Option<std::path::PathBuf>,
+    /// Port of robot 1's radio (robot k on `radio_port + k − 1`; 0 = any free ports);
+    /// None: no radio sockets.
+    pub radio_port: Option<u16>,
+}
+
+/// The bound sockets: one ARIA listener per robot, and one radio listener per robot when
+/// the options ask for a radio.
+#[derive(Debug)]
+pub struct Listeners {
+    /// ARIA (robot k at index k − 1, in scenario order).
+    pub aria: Vec<TcpListener>,
+    /// Radio, same order; empty without a radio port.
+    pub radio: Vec<TcpListener>,
 }
 
 struct Slot {
@@ -88,6 +138,10 @@ struct Slot {
     client: Option<TcpStream>,
     pipe: Rc<RefCell<Pipe>>,
     log: Option<std::fs::File>,
+    radio_listener: Option<TcpListener>,
+    radio_client: Option<TcpStream>,
+    radio: Rc<RefCell<RadioPipe>>,
+    radio_decoder: Box<StreamDecoder>,
 }
 
 /// What happened during a serve run (for tests and the final summary).
@@ -99,34 +153,48 @@ pub struct ServeStats {
     pub bytes_in: Vec<u64>,
     /// Extra clients refused while one was connected.
     pub refused: u32,
+    /// Radio frames from radio clients onto the air, per robot.
+    pub radio_in: Vec<u64>,
+    /// Radio frames from the air to radio clients, per robot.
+    pub radio_out: Vec<u64>,
+    /// Radio stream errors (bad COBS, oversized) from clients, per robot.
+    pub radio_bad: Vec<u64>,
 }
 
-/// Bind every robot's port; return the listeners' actual ports (useful with port 0).
-pub fn bind(sim: &Sim, opts: &ServeOptions) -> std::io::Result<Vec<TcpListener>> {
+fn bind_ports(sim: &Sim, host: &str, base: u16) -> std::io::Result<Vec<TcpListener>> {
     (0..sim.robots.len())
         .map(|k| {
-            let port = if opts.port == 0 {
-                0
-            } else {
-                opts.port + k as u16
-            };
-            let l = TcpListener::bind((opts.host.as_str(), port))?;
+            let port = if base == 0 { 0 } else { base + k as u16 };
+            let l = TcpListener::bind((host, port))?;
             l.set_nonblocking(true)?;
             Ok(l)
         })
         .collect()
 }
 
+/// Bind every robot's ports; the listeners tell their actual ports (useful with port 0).
+pub fn bind(sim: &Sim, opts: &ServeOptions) -> std::io::Result<Listeners> {
+    Ok(Listeners {
+        aria: bind_ports(sim, &opts.host, opts.port)?,
+        radio: match opts.radio_port {
+            Some(p) => bind_ports(sim, &opts.host, p)?,
+            None => Vec::new(),
+        },
+    })
+}
+
 /// Run the served simulation on already-bound listeners until the duration is up (or
 /// `stop` returns true).
 pub fn run(
     sim: &mut Sim,
-    listeners: Vec<TcpListener>,
+    listeners: Listeners,
     opts: &ServeOptions,
     mut stop: impl FnMut(&Sim) -> bool,
 ) -> ServeStats {
     let n = sim.robots.len();
+    let mut radio_listeners = listeners.radio.into_iter();
     let mut slots: Vec<Slot> = listeners
+        .aria
         .into_iter()
         .enumerate()
         .map(|(k, listener)| Slot {
@@ -138,12 +206,19 @@ pub fn run(
                 name.push(format!(".{}", sim.robots[k].id));
                 std::fs::File::create(name).ok()
             }),
+            radio_listener: radio_listeners.next(),
+            radio_client: None,
+            radio: Rc::new(RefCell::new(RadioPipe::default())),
+            radio_decoder: Box::new(StreamDecoder::new()),
         })
         .collect();
     let mut stats = ServeStats {
         clients: vec![0; n],
         bytes_in: vec![0; n],
         refused: 0,
+        radio_in: vec![0; n],
+        radio_out: vec![0; n],
+        radio_bad: vec![0; n],
     };
     let start = WallInstant::now();
     let mut buf = [0u8; 4096];
@@ -173,9 +248,11 @@ pub fn run(
                     k,
                     Box::new(External {
                         pipe: slot.pipe.clone(),
+                        radio: slot.radio.clone(),
                     }),
                 );
             }
+            serve_radio(slot, &mut buf, &mut stats.radio_bad[k], &mut stats.refused);
             // Client bytes in; a closed or broken socket ends the session.
             let mut gone = false;
             if let Some(c) = slot.client.as_mut() {
@@ -208,6 +285,18 @@ pub fn run(
             }
         }
         sim.step();
+        for (k, slot) in slots.iter_mut().enumerate() {
+            let mut r = slot.radio.borrow_mut();
+            stats.radio_in[k] = r.frames_in;
+            stats.radio_out[k] = r.frames_out;
+            // Frames for a robot with no radio client are lost, as off the air.
+            let out = std::mem::take(&mut r.to_client);
+            if let Some(c) = slot.radio_client.as_mut()
+                && !out.is_empty()
+            {
+                let _ = c.write(&out);
+            }
+        }
         for slot in &mut slots {
             let out = std::mem::take(&mut slot.pipe.borrow_mut().to_client);
             if let Some(c) = slot.client.as_mut()
@@ -226,5 +315,65 @@ pub fn run(
         if due > elapsed {
             std::thread::sleep(due - elapsed);
         }
+    }
+}
+
+/// Accept a radio client, read its bytes and decode its frames for the air.
+fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32) {
+    if let Some(l) = &slot.radio_listener {
+        while let Ok((stream, _)) = l.accept() {
+            if slot.radio_client.is_some() {
+                *refused += 1;
+                continue;
+            }
+            let _ = stream.set_nonblocking(true);
+            let _ = stream.set_nodelay(true);
+            slot.radio_client = Some(stream);
+            *slot.radio_decoder = StreamDecoder::new();
+        }
+    }
+    let Some(c) = slot.radio_client.as_mut() else {
+        return;
+    };
+    let mut gone = false;
+    loop {
+        match c.read(buf) {
+            Ok(0) => {
+                gone = true;
+                break;
+            }
+            Ok(m) => {
+                let mut input = &buf[..m];
+                let mut r = slot.radio.borrow_mut();
+                loop {
+                    match slot.radio_decoder.feed(input) {
+                        Feed::Consumed => break,
+                        Feed::Frame { frame, rest } => {
+                            r.to_air.push_back(frame.to_vec());
+                            r.frames_in += 1;
+                            input = rest;
+                        }
+                        Feed::Error { rest, .. } => {
+                            *bad += 1;
+                            input = rest;
+                        }
+                    }
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+            Err(_) => {
+                gone = true;
+                break;
+            }
+        }
+    }
+    if gone {
+        slot.radio_client = None;
+    }
+    // Only an externally driven robot puts client frames on the air (its internal Node
+    // has a radio of its own).
+    if gone || slot.client.is_none() {
+        slot.radio.borrow_mut().to_air.clear();
     }
 }

@@ -47,10 +47,11 @@ fn qemu_firmware_completes_case1_with_host_sim() {
             duration_s: Some(120.0),
             speed: 1.0,
             log_bytes: None,
+            radio_port: None,
         };
         let listeners = serve::bind(&sim, &opts).unwrap();
         port_tx
-            .send(listeners[0].local_addr().unwrap().port())
+            .send(listeners.aria[0].local_addr().unwrap().port())
             .unwrap();
         serve::run(&mut sim, listeners, &opts, |_| stop_rx.try_recv().is_ok());
         report_tx.send(Report::of(&sim, 1.0)).unwrap();

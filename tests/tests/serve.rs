@@ -1,6 +1,7 @@
 //! `host-sim serve` over real loopback sockets: our firmware Node, as an external client,
 //! completes a connect–drive–disconnect cycle; the robot stops when its client vanishes;
-//! a new client connects after the last one left; garbage on the socket does no harm.
+//! a new client connects after the last one left; garbage on the socket does no harm; a
+//! robot whose radio is a socket (COBS frames) agrees consensus goals with an internal one.
 #![allow(missing_docs)]
 
 use std::io::{ErrorKind, Read, Write};
@@ -48,11 +49,13 @@ fn start() -> (Vec<u16>, mpsc::Receiver<State>, mpsc::Sender<()>) {
             duration_s: Some(60.0),
             speed: 1.0,
             log_bytes: None,
+            radio_port: None,
         };
         let listeners = serve::bind(&sim, &opts).unwrap();
         ports_tx
             .send(
                 listeners
+                    .aria
                     .iter()
                     .map(|l| l.local_addr().unwrap().port())
                     .collect::<Vec<u16>>(),
@@ -155,4 +158,98 @@ fn node_as_external_client_connects_drives_disconnects() {
     assert!(node2.link().is_ready());
     // The other robot was never taken over: its internal firmware is holding position.
     stop.send(()).unwrap();
+}
+
+/// Robot 1 of `case1-consensus` runs outside: ARIA on one socket, its radio on another
+/// (COBS-framed protocol frames, as a radio modem on a UART carries them). Neither robot
+/// is given a goal; they agree on them over the bridged radio, and robot 1 drives off.
+#[test]
+fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
+    use protocol::stream::{Feed, StreamDecoder, encode_stream};
+    let (ports_tx, ports_rx) = mpsc::channel();
+    let (goal_tx, goal_rx) = mpsc::channel();
+    let (stop_tx, stop_rx) = mpsc::channel::<()>();
+    let server = std::thread::spawn(move || {
+        let scenario = Scenario::load("case1-consensus").unwrap();
+        let mission = host_sim::sim::mission(&scenario).unwrap();
+        let mut sim = Sim::new(scenario, 1).unwrap();
+        let opts = ServeOptions {
+            host: "127.0.0.1".into(),
+            port: 0,
+            duration_s: Some(60.0),
+            speed: 1.0,
+            log_bytes: None,
+            radio_port: Some(0),
+        };
+        let l = serve::bind(&sim, &opts).unwrap();
+        let port = |v: &Vec<std::net::TcpListener>| v[0].local_addr().unwrap().port();
+        ports_tx
+            .send((port(&l.aria), port(&l.radio), mission))
+            .unwrap();
+        let stats = serve::run(&mut sim, l, &opts, |sim| {
+            let _ = goal_tx.send(sim.robots[1].brain.goal());
+            stop_rx.try_recv().is_ok()
+        });
+        (stats.radio_in[0], stats.radio_out[0], stats.radio_bad[0])
+    });
+    let (aria_port, radio_port, mission) = ports_rx.recv().unwrap();
+    let mut cfg = NodeConfig::new(1, WorldPose::default(), SIM_KEY);
+    cfg.mission = Some(mission);
+    let mut node = Node::<Fx>::new(cfg);
+    let mut aria = client(aria_port);
+    let mut radio = client(radio_port);
+    // Line noise on the radio first: it costs at most the frame it lands in.
+    radio.write_all(&[0x13, 0x37, 0x00]).unwrap();
+    let t0 = Wall::now();
+    let mut decoder = StreamDecoder::new();
+    let mut buf = [0u8; 2048];
+    let mut enc = [0u8; 512];
+    while t0.elapsed() < Duration::from_secs(20) && node.phase() != Phase::Driving {
+        let now = Instant::from_millis(t0.elapsed().as_millis() as u64);
+        while let Ok(n) = aria.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            node.handle_aria(now, &buf[..n]);
+        }
+        while let Ok(n) = radio.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            let mut input = &buf[..n];
+            loop {
+                match decoder.feed(input) {
+                    Feed::Consumed => break,
+                    Feed::Frame { frame, rest } => {
+                        node.handle_radio(now, frame);
+                        input = rest;
+                    }
+                    Feed::Error { rest, .. } => input = rest,
+                }
+            }
+        }
+        let n = node.poll_aria(now, &mut buf);
+        aria.write_all(&buf[..n]).unwrap();
+        while let Some(n) = node.poll_radio(now, &mut buf) {
+            let m = encode_stream(&buf[..n], &mut enc).unwrap();
+            radio.write_all(&enc[..m]).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    stop_tx.send(()).unwrap();
+    let internal_goal = goal_rx.try_iter().last().flatten();
+    let (to_air, from_air, bad) = server.join().unwrap();
+    let goal = node.goal().expect("robot 1 agreed a goal");
+    assert!(
+        (goal.x_mm - 5000).abs() <= 2 && goal.y_mm.abs() <= 2,
+        "robot 1's goal {goal:?}"
+    );
+    let g2 = internal_goal.expect("robot 2 agreed a goal");
+    assert!(
+        g2.x_mm.abs() <= 2 && g2.y_mm.abs() <= 2,
+        "robot 2's goal {g2:?}"
+    );
+    assert_eq!(node.phase(), Phase::Driving);
+    assert!(node.stats().frames_in > 0 && to_air > 0 && from_air > 0);
+    assert_eq!(bad, 1, "the noise before the first frame is one bad frame");
 }
