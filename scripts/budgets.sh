@@ -9,6 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/host: //p')/bin"
 command -v qemu-system-arm >/dev/null || { echo "qemu-system-arm is required" >&2; exit 1; }
+command -v defmt-print >/dev/null || { echo "defmt-print is required (cargo install defmt-print --locked)" >&2; exit 1; }
 file=firmware/board-qemu/budgets.txt
 tmp=$(mktemp -d)
 out="$tmp/budgets.txt"
@@ -21,12 +22,15 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
     END{print t+0, d+0, b+0}')"
   log="$tmp/$target.log"
   report=$(timeout 120 qemu-system-arm -machine mps2-an386 -nographic -monitor none \
-    -semihosting-config enable=on,target=native -serial null -d exec,nochain,in_asm -D "$log" -kernel "$elf")
+    -semihosting-config enable=on,target=native -serial null -d exec,nochain,in_asm -D "$log" -kernel "$elf" \
+    | defmt-print -e "$elf")
   stack=$(sed -n 's/.*stack-used \([0-9]*\).*/\1/p' <<<"$report")
   start=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_start"{print $1}')
   stop=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_stop"{print $1}')
   read -r windows lo hi mean <<<"$(python3 scripts/count-insns.py "$log" "$start" "$stop")"
-  panics=$("$bin/llvm-nm" --defined-only "$elf" | awk '{print $3}' | grep -ciE 'panic' || true)
+  panics=$("$bin/llvm-nm" --defined-only -C "$elf" | grep -c ' core::panicking::' || true)
+  echo "panic paths left in $target tick_bench (calls into core::panicking, by function):" >&2
+  scripts/panic-sites.sh "$elf" | sed 's/^/  /' >&2
   {
     echo "$target flash_bytes $((text + data))"
     echo "$target ram_static_bytes $((data + bss))"
@@ -46,6 +50,7 @@ fi
 [ -f "$file" ] || { echo "no $file: run scripts/budgets.sh --write" >&2; exit 1; }
 # Fail when a figure grows more than 3 % over the committed one.
 awk 'NR==FNR { if ($1 !~ /^#/) want[$1" "$2]=$3; next }
-     $1 !~ /^#/ { k=$1" "$2; if ((k in want) && $3 > want[k] * 1.03 + 16) { print "over budget: " k " " $3 " > " want[k]; bad=1 } }
+     $1 !~ /^#/ { k=$1" "$2; slack = ($2 == "panic_symbols") ? 0 : want[k] * 0.03 + 16
+                  if ((k in want) && $3 > want[k] + slack) { print "over budget: " k " " $3 " > " want[k]; bad=1 } }
      END { exit bad }' "$file" "$out"
 echo "within the committed budgets"

@@ -1,5 +1,5 @@
-//! Put memory.x where the linker finds it and add the link script as a bin argument, so
-//! a RUSTFLAGS override cannot drop it (toolchain.md §4.4).
+//! Put memory.x where the linker finds it and add the link scripts (cortex-m-rt's and
+//! defmt's) as bin arguments, so a RUSTFLAGS override cannot drop them (toolchain.md §4.4).
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -9,5 +9,6 @@ fn main() {
     println!("cargo:rerun-if-changed=memory.x");
     if env::var("TARGET").is_ok_and(|t| t.starts_with("thumb")) {
         println!("cargo:rustc-link-arg-bins=-Tlink.x");
+        println!("cargo:rustc-link-arg-bins=-Tdefmt.x");
     }
 }

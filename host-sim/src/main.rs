@@ -64,6 +64,10 @@ enum Cmd {
         /// frames as a COBS byte stream, bridged to the simulated air.
         #[arg(long)]
         radio_port: Option<u16>,
+        /// A robot (by id) that only runs from outside: no internal firmware before its
+        /// first client (repeat for several).
+        #[arg(long)]
+        external: Vec<u8>,
     },
     /// Run one robot's firmware on this machine against a real Pioneer (serial) or an
     /// ARCOS TCP endpoint (MobileSim, `serve`), neighbours over UDP.
@@ -245,6 +249,7 @@ fn main() -> ExitCode {
             duration,
             log_bytes,
             radio_port,
+            external,
         } => (|| {
             let sc = Scenario::load(&scenario)?;
             let seed = sc.seed;
@@ -256,6 +261,7 @@ fn main() -> ExitCode {
                 speed,
                 log_bytes,
                 radio_port,
+                external,
             };
             let listeners = host_sim::serve::bind(&sim, &opts)
                 .map_err(|e| format!("{}:{port}: {e}", opts.host))?;

@@ -121,6 +121,10 @@ pub struct ServeOptions {
     /// Port of robot 1's radio (robot k on `radio_port + k − 1`; 0 = any free ports);
     /// None: no radio sockets.
     pub radio_port: Option<u16>,
+    /// Robots (by id) that only ever run from outside: no internal firmware before their
+    /// first client, so a late-booting external robot (a board in QEMU) does not find its
+    /// own internal stand-in already agreed with the others under its id.
+    pub external: Vec<u8>,
 }
 
 /// The bound sockets: one ARIA listener per robot, and one radio listener per robot when
@@ -220,6 +224,12 @@ pub fn run(
         radio_out: vec![0; n],
         radio_bad: vec![0; n],
     };
+    let idle: Vec<usize> = (0..n)
+        .filter(|&k| opts.external.contains(&sim.robots[k].id))
+        .collect();
+    for k in idle {
+        sim.replace_brain(k, Box::new(Idle));
+    }
     let start = WallInstant::now();
     let mut buf = [0u8; 4096];
     loop {

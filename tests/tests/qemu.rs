@@ -1,13 +1,18 @@
 //! The flashed firmware, in QEMU: `firmware/board-qemu` built for thumbv7em (mps2-an386,
-//! Cortex-M4F) runs robot 1 of the paper's case 1 with its Pioneer link on UART0, which
-//! QEMU connects over loopback TCP to `host-sim serve`; robot 2 runs in host-sim. Together
-//! they complete case 1 with no contact.
+//! Cortex-M4F) runs robot 1 of the paper's case 1 (`case1-consensus`: the goals are not
+//! given, the robots agree on them over the radio). Its Pioneer link is UART0 and its radio
+//! UART1; QEMU connects both over loopback TCP to `host-sim serve`, which is robot 1's
+//! Pioneer and the radio; robot 2 runs in host-sim. Together they agree on the goals and
+//! complete case 1 with no contact. The board's cargo runner (`qemu-run.sh`) starts QEMU
+//! and decodes the defmt log with `defmt-print`; the test reads that log.
 //!
-//! `cargo test -p tests --features qemu --test qemu` (needs qemu-system-arm). Every QEMU
-//! run sits under a timeout: a faulted firmware spins forever.
+//! `cargo test -p tests --features qemu --test qemu` (needs qemu-system-arm and
+//! defmt-print; it fails, never skips, without them). Every QEMU run sits under a timeout:
+//! a faulted firmware spins forever.
 #![cfg(feature = "qemu")]
 #![allow(missing_docs)]
 
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
@@ -40,41 +45,44 @@ fn qemu_firmware_completes_case1_with_host_sim() {
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let (report_tx, report_rx) = mpsc::channel();
     std::thread::spawn(move || {
-        let mut sim = Sim::new(Scenario::load("case1").unwrap(), 1).unwrap();
+        let mut sim = Sim::new(Scenario::load("case1-consensus").unwrap(), 1).unwrap();
         let opts = ServeOptions {
             host: "127.0.0.1".into(),
             port: 0,
             duration_s: Some(120.0),
             speed: 1.0,
             log_bytes: None,
-            radio_port: None,
+            radio_port: Some(0),
+            external: vec![1],
         };
-        let listeners = serve::bind(&sim, &opts).unwrap();
-        port_tx
-            .send(listeners.aria[0].local_addr().unwrap().port())
-            .unwrap();
-        serve::run(&mut sim, listeners, &opts, |_| stop_rx.try_recv().is_ok());
-        report_tx.send(Report::of(&sim, 1.0)).unwrap();
+        let l = serve::bind(&sim, &opts).unwrap();
+        let port = |v: &Vec<std::net::TcpListener>| v[0].local_addr().unwrap().port();
+        port_tx.send((port(&l.aria), port(&l.radio))).unwrap();
+        let stats = serve::run(&mut sim, l, &opts, |_| stop_rx.try_recv().is_ok());
+        report_tx.send((Report::of(&sim, 1.0), stats)).unwrap();
     });
-    let port = port_rx.recv().unwrap();
+    let (port, radio_port) = port_rx.recv().unwrap();
 
     let t0 = Wall::now();
-    let mut qemu = Command::new("qemu-system-arm")
-        .args(["-machine", "mps2-an386", "-nographic", "-monitor", "none"])
-        .args(["-semihosting-config", "enable=on,target=native"])
-        .args(["-serial", &format!("tcp:127.0.0.1:{port},nodelay=on")])
-        .arg("-kernel")
+    // The board's cargo runner: QEMU with both UARTs on our ports, piped into defmt-print.
+    let mut qemu = Command::new(board_dir().join("qemu-run.sh"))
         .arg(&elf)
+        .env("PIONEER", format!("127.0.0.1:{port}"))
+        .env("RADIO", format!("127.0.0.1:{radio_port}"))
+        .process_group(0)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("qemu-system-arm is required for the QEMU suite (apt-get install qemu-system-arm)");
+        .expect("qemu-run.sh");
     let status = loop {
         if let Some(s) = qemu.try_wait().unwrap() {
             break s;
         }
         if t0.elapsed() > Duration::from_secs(110) {
-            let _ = qemu.kill();
+            // The runner's whole process group: the script, QEMU and defmt-print.
+            let _ = Command::new("kill")
+                .args(["-KILL", &format!("-{}", qemu.id())])
+                .status();
             panic!("QEMU did not finish within 110 s");
         }
         std::thread::sleep(Duration::from_millis(100));
@@ -90,15 +98,33 @@ fn qemu_firmware_completes_case1_with_host_sim() {
     // Let robot 2 finish too, then stop the server.
     std::thread::sleep(Duration::from_secs(3));
     stop_tx.send(()).unwrap();
-    let report = report_rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    let (report, stats) = report_rx.recv_timeout(Duration::from_secs(10)).unwrap();
     println!("{}", report.summary());
+    assert!(
+        !out.contains("is required"),
+        "the QEMU suite needs its tools:\n{out}"
+    );
     assert!(
         status.success(),
         "the firmware in QEMU did not report arrival:\n{out}"
     );
+    // The defmt log, decoded: the link came up, the goal was agreed over the radio (the
+    // board is not given one), and the robot drove, avoided robot 2 and arrived.
+    for line in [
+        "INFO  link: connected",
+        "INFO  consensus: goal (5000 mm, 0 mm)",
+        "INFO  phase Driving",
+        "INFO  phase Avoiding",
+        "INFO  phase Arrived",
+    ] {
+        assert!(out.contains(line), "no {line:?} in the log:\n{out}");
+    }
     assert!(
-        out.contains("phase Driving") && out.contains("phase Avoiding"),
-        "{out}"
+        stats.radio_in[0] > 0 && stats.radio_out[0] > 0 && stats.radio_bad[0] == 0,
+        "radio frames from/to QEMU: {} / {}, bad {}",
+        stats.radio_in[0],
+        stats.radio_out[0],
+        stats.radio_bad[0]
     );
     assert_eq!(report.collisions, 0, "{}", report.summary());
     for r in &report.robots {

@@ -50,6 +50,7 @@ fn start() -> (Vec<u16>, mpsc::Receiver<State>, mpsc::Sender<()>) {
             speed: 1.0,
             log_bytes: None,
             radio_port: None,
+            external: vec![],
         };
         let listeners = serve::bind(&sim, &opts).unwrap();
         ports_tx
@@ -160,9 +161,10 @@ fn node_as_external_client_connects_drives_disconnects() {
     stop.send(()).unwrap();
 }
 
-/// Robot 1 of `case1-consensus` runs outside: ARIA on one socket, its radio on another
-/// (COBS-framed protocol frames, as a radio modem on a UART carries them). Neither robot
-/// is given a goal; they agree on them over the bridged radio, and robot 1 drives off.
+/// Robot 1 of `case1-consensus` runs outside (`external`, so no internal stand-in runs
+/// under its id first): ARIA on one socket, its radio on another (COBS-framed protocol
+/// frames, as a radio modem on a UART carries them). Neither robot is given a goal; they
+/// agree on them over the bridged radio, and robot 1 drives off.
 #[test]
 fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
     use protocol::stream::{Feed, StreamDecoder, encode_stream};
@@ -180,6 +182,7 @@ fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
             speed: 1.0,
             log_bytes: None,
             radio_port: Some(0),
+            external: vec![1],
         };
         let l = serve::bind(&sim, &opts).unwrap();
         let port = |v: &Vec<std::net::TcpListener>| v[0].local_addr().unwrap().port();
@@ -196,6 +199,8 @@ fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
     let mut cfg = NodeConfig::new(1, WorldPose::default(), SIM_KEY);
     cfg.mission = Some(mission);
     let mut node = Node::<Fx>::new(cfg);
+    // Robot 1 boots late, as a board does: robot 2 waits for it in round 0.
+    std::thread::sleep(Duration::from_millis(1500));
     let mut aria = client(aria_port);
     let mut radio = client(radio_port);
     // Line noise on the radio first: it costs at most the frame it lands in.

@@ -11,7 +11,8 @@ use core::hint::black_box;
 use core::ptr::{addr_of, addr_of_mut};
 
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
+use cortex_m_semihosting::debug;
+use defmt_semihosting as _;
 use firmware::node::{Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use firmware::wire::{Config, Flags, ServerPacket, Sip, SonarReading, Sync2Reply};
@@ -137,12 +138,12 @@ fn main() -> ! {
         ticks += 1;
     }
     let used = stack_top - deepest(lo, stack_top);
-    hprintln!(
-        "ticks {} ticks-run {} phase {:?} stack-used {}",
+    defmt::println!(
+        "ticks {=u32} ticks-run {=u32} phase {} stack-used {=u32}",
         ticks,
         node.stats().ticks,
         node.phase(),
-        used
+        used as u32
     );
     debug::exit(debug::EXIT_SUCCESS);
     loop {
@@ -152,6 +153,7 @@ fn main() -> ! {
 
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
+    defmt::error!("panic");
     debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::wfi();
