@@ -41,6 +41,27 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
   } >> "$out"
   rm -f "$log"
 done
+# The board binaries themselves (release): flash, static RAM, panic entries left.
+sizes() {
+  "$bin/llvm-size" -A "$1" | awk '
+    $1==".text"||$1==".rodata"||$1==".vector_table"||$1==".boot2"||$1==".boot_info"{t+=$2} $1==".data"{d+=$2} $1==".bss"||$1==".uninit"{b+=$2}
+    END{print t+d, d+b}'
+}
+(cd firmware/board-qemu && cargo build --release -q --bin board-qemu --target-dir target)
+(cd firmware/board-pico && cargo build --release -q --target-dir target)
+for b in board-qemu:firmware/board-qemu/target/thumbv7em-none-eabihf/release/board-qemu \
+         board-pico:firmware/board-pico/target/thumbv6m-none-eabi/release/board-pico; do
+  name=${b%%:*}; elf=${b#*:}
+  read -r flash ram <<<"$(sizes "$elf")"
+  panics=$("$bin/llvm-nm" --defined-only -C "$elf" | grep -c ' core::panicking::' || true)
+  echo "panic paths left in $name:" >&2
+  scripts/panic-sites.sh "$elf" | sed 's/^/  /' >&2
+  {
+    echo "$name flash_bytes $flash"
+    echo "$name ram_static_bytes $ram"
+    echo "$name panic_symbols $panics"
+  } >> "$out"
+done
 cat "$out"
 if [ "${1:-}" = "--write" ]; then
   cp "$out" "$file"

@@ -372,10 +372,14 @@ impl<R: Real> Avoider<R> {
         let mut nearest_clear = R::from_int(100);
         let mut detect = [false; 16];
         for &i in &FRONT_DISCS {
-            let Some(r) = self.reading(input.range_m[i]) else {
+            let (Some(&range), Some(d), Some(det)) =
+                (input.range_m.get(i), self.discs.get(i), detect.get_mut(i))
+            else {
                 continue;
             };
-            let d = &self.discs[i];
+            let Some(r) = self.reading(range) else {
+                continue;
+            };
             let px = d.x + r * d.cos_in;
             let py = d.y + r * d.sin_in;
             if px <= R::ZERO {
@@ -394,7 +398,7 @@ impl<R: Real> Avoider<R> {
                 front = mu;
             }
             if mu > R::ZERO {
-                detect[i] = true;
+                *det = true;
             }
         }
 
@@ -402,10 +406,12 @@ impl<R: Real> Avoider<R> {
         let side_mu = |discs: &[usize]| {
             let mut m = R::ZERO;
             for &i in discs {
-                let Some(r) = self.reading(input.range_m[i]) else {
+                let (Some(&range), Some(d)) = (input.range_m.get(i), self.discs.get(i)) else {
                     continue;
                 };
-                let d = &self.discs[i];
+                let Some(r) = self.reading(range) else {
+                    continue;
+                };
                 let px = d.x + r * d.cos;
                 let py = d.y + r * d.sin;
                 let dist = px.hypot(py);
@@ -441,8 +447,8 @@ impl<R: Real> Avoider<R> {
         } else {
             let (ux, uy) = (err.cos(), err.sin());
             let mut blocked = R::ZERO;
-            for (i, d) in self.discs.iter().enumerate() {
-                let Some(r) = self.reading(input.range_m[i]) else {
+            for (d, &range) in self.discs.iter().zip(&input.range_m) {
+                let Some(r) = self.reading(range) else {
                     continue;
                 };
                 // Cone edges: rotate the beam direction by ±half a beam.
@@ -571,7 +577,7 @@ impl<R: Real> Avoider<R> {
             w = w / total;
         }
         let mut governor = self.governor_m_s(nearest_clear);
-        if [2, 3, 4, 5].iter().any(|&i| input.range_m[i].is_none()) {
+        if input.range_m[2..=5].iter().any(Option::is_none) {
             governor = governor.min(c.blind_vel_m_s);
         }
         let cmd = Twist {
@@ -613,11 +619,11 @@ impl<R: Real> Avoider<R> {
         let pass = self.half_width_m + self.cfg.lateral_margin_m;
         let mut beta_left = R::ZERO;
         let mut beta_right = R::ZERO;
-        for (i, _) in detect.iter().enumerate().filter(|(_, d)| **d) {
-            let Some(r) = self.reading(input.range_m[i]) else {
+        let readings = detect.iter().zip(&input.range_m).zip(&self.discs);
+        for ((_, &range), &d) in readings.filter(|((det, _), _)| **det) {
+            let Some(r) = self.reading(range) else {
                 continue;
             };
-            let d = self.discs[i];
             let (px, py) = (d.x + r * d.cos, d.y + r * d.sin);
             let dist = px.hypot(py);
             let bearing = py.atan2(px);

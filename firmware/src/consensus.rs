@@ -87,9 +87,14 @@ impl Graph {
         Self::new(usize::from(m.robot_count), m.adjacency_milli)
     }
 
-    /// Return the number of robots.
+    /// Return the number of robots (never above [`MAX_ROBOTS`]: `new` refuses more, and
+    /// saying so here lets the compiler drop the bounds checks of every loop over it).
     pub const fn len(&self) -> usize {
-        self.n
+        if self.n < MAX_ROBOTS {
+            self.n
+        } else {
+            MAX_ROBOTS
+        }
     }
 
     /// Return true for a graph with no robots (never: `new` refuses it).
@@ -113,28 +118,31 @@ impl Graph {
 
     /// Return the largest weighted in-degree Δmax × 1000.
     pub fn max_in_degree_milli(&self) -> u32 {
-        (0..self.n)
-            .map(|i| (0..self.n).map(|j| u32::from(self.a_milli[i][j])).sum())
+        let n = self.len();
+        self.a_milli
+            .iter()
+            .take(n)
+            .map(|row| row.iter().take(n).map(|&w| u32::from(w)).sum())
             .max()
             .unwrap_or(0)
     }
 
     /// Return true if some robot's information reaches every robot along the edges.
     pub fn has_spanning_tree(&self) -> bool {
-        (0..self.n).any(|root| {
+        (0..self.len()).any(|root| {
             let mut reached = [false; MAX_ROBOTS];
             reached[root] = true;
             // n rounds of relaxation are enough for n nodes.
-            for _ in 0..self.n {
-                for i in 0..self.n {
-                    for j in 0..self.n {
+            for _ in 0..self.len() {
+                for i in 0..self.len() {
+                    for j in 0..self.len() {
                         if reached[j] && self.hears(i, j) {
                             reached[i] = true;
                         }
                     }
                 }
             }
-            reached[..self.n].iter().all(|&r| r)
+            reached[..self.len()].iter().all(|&r| r)
         })
     }
 
@@ -163,7 +171,7 @@ impl Graph {
         let Ok(w) = self.left_eigenvector() else {
             return max;
         };
-        let n = self.n;
+        let n = self.len();
         let eps = f64::from(eps_micro) / 1e6;
         let mut worst = 0;
         for j in 0..n {
@@ -193,7 +201,10 @@ impl Graph {
         if !self.has_spanning_tree() {
             return Err(ConsensusError::NoSpanningTree);
         }
-        let n = self.n;
+        let n = self.len();
+        if n == 0 {
+            return Err(ConsensusError::BadGraph);
+        }
         // Solve Lᵀ w = 0 with the last equation replaced by Σ w = 1.
         let mut m = [[0f64; MAX_ROBOTS + 1]; MAX_ROBOTS];
         for (r, row) in m.iter_mut().enumerate().take(n) {
@@ -212,13 +223,18 @@ impl Graph {
         m[n - 1][n] = 1.0;
         // Gaussian elimination with partial pivoting.
         for col in 0..n {
-            let pivot = (col..n)
-                .max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))
-                .unwrap_or(col);
-            if m[pivot][col].abs() < 1e-12 {
+            let (mut pivot, mut best) = (col, 0.0);
+            for (r, row) in m.iter().enumerate().take(n).skip(col) {
+                if row[col].abs() > best {
+                    (pivot, best) = (r, row[col].abs());
+                }
+            }
+            if best < 1e-12 {
                 return Err(ConsensusError::NoSpanningTree);
             }
-            m.swap(col, pivot);
+            if col < m.len() && pivot < m.len() {
+                m.swap(col, pivot);
+            }
             let pivot_row = m[col];
             for (r, row) in m.iter_mut().enumerate().take(n) {
                 if r != col {
@@ -242,18 +258,18 @@ impl Graph {
         start_m: &[[f64; 2]],
         offsets_m: &[[f64; 2]],
     ) -> Result<[[f64; 2]; MAX_ROBOTS], ConsensusError> {
-        if start_m.len() < self.n || offsets_m.len() < self.n {
+        if start_m.len() < self.len() || offsets_m.len() < self.len() {
             return Err(ConsensusError::BadGraph);
         }
         let w = self.left_eigenvector()?;
         let mut centre = [0f64; 2];
-        for i in 0..self.n {
+        for i in 0..self.len() {
             for (k, c) in centre.iter_mut().enumerate() {
                 *c += w[i] * (start_m[i][k] - offsets_m[i][k]);
             }
         }
         let mut goals = [[0f64; 2]; MAX_ROBOTS];
-        for i in 0..self.n {
+        for i in 0..self.len() {
             goals[i] = [centre[0] + offsets_m[i][0], centre[1] + offsets_m[i][1]];
         }
         Ok(goals)

@@ -486,14 +486,17 @@ impl Link {
     pub fn receive(&mut self, now: Instant, mut bytes: &[u8]) {
         while !bytes.is_empty() {
             let n = self.rx.feed(bytes);
-            bytes = &bytes[n..];
+            bytes = bytes.get(n..).unwrap_or_default();
             while let Some(frame) = self.rx.poll() {
                 // The frame borrows the receiver; copy what is needed out of it first.
                 let mut copy = [0u8; crate::wire::MAX_PACKET_LEN];
+                for (d, s) in copy.iter_mut().zip(frame.as_bytes()) {
+                    *d = *s;
+                }
                 let len = frame.as_bytes().len();
-                copy[..len].copy_from_slice(frame.as_bytes());
                 let id = copy[3];
-                let data = &copy[4..len - 2];
+                // A frame from the receiver holds header, id and checksum (len >= 6).
+                let data = copy.get(4..len.saturating_sub(2)).unwrap_or_default();
                 match ServerPacket::parse_parts(id, data) {
                     Ok(packet) => self.on_packet(now, packet),
                     Err(_) => {
@@ -516,7 +519,10 @@ impl Link {
         self.advance(now);
         let mut len = 0;
         while let Some(cmd) = self.tx.front() {
-            match cmd.emit(&mut out[len..]) {
+            let Some(free) = out.get_mut(len..) else {
+                break;
+            };
+            match cmd.emit(free) {
                 Ok(n) => {
                     len += n;
                     self.tx.pop_front();

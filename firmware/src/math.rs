@@ -276,12 +276,23 @@ impl Real for Fx {
         if x == 0 && y == 0 {
             return Fx(0);
         }
-        let (ay, ax) = (y.abs(), x.abs());
-        // Angle of (ax, ay) in [0, π/2] from the ratio that is at most 1.
+        let (ay, ax) = (y.unsigned_abs(), x.unsigned_abs());
+        // Angle of (ax, ay) in [0, π/2] from the ratio that is at most 1, taken in 32 bits
+        // (no 64-bit division on a Cortex-M0): both scaled below 2¹⁶ first (rounding),
+        // which keeps the ratio to about 2⁻¹⁶, as fine as a Q16.16 angle.
+        let (lo, hi) = if ay <= ax { (ay, ax) } else { (ax, ay) };
+        let shift = 64 - hi.leading_zeros();
+        let shift = shift.saturating_sub(16);
+        let half = (1u64 << shift) >> 1;
+        let (lo, hi) = (
+            ((lo + half) >> shift).min(0xFFFF) as u32,
+            ((hi + half) >> shift).min(0xFFFF) as u32,
+        );
+        let ratio = i64::from((lo << FRAC).checked_div(hi).unwrap_or(0));
         let a = if ay <= ax {
-            atan_unit((ay << FRAC) / ax)
+            atan_unit(ratio)
         } else {
-            HALF_PI - atan_unit((ax << FRAC) / ay)
+            HALF_PI - atan_unit(ratio)
         };
         let a = if x < 0 { PI_BITS - a } else { a };
         Fx((if y < 0 { -a } else { a }) as i32)

@@ -256,8 +256,8 @@ impl<R: Real> Node<R> {
             |mission_v: Option<u16>, cfg_v: u16| mission_v.filter(|&v| v > 0).unwrap_or(cfg_v);
         let (kv, kw) = match slot {
             Some((m, s)) => (
-                pick(Some(m.gains[s].k_v_milli), cfg.k_v_milli),
-                pick(Some(m.gains[s].k_w_milli), cfg.k_w_milli),
+                pick(m.gains.get(s).map(|g| g.k_v_milli), cfg.k_v_milli),
+                pick(m.gains.get(s).map(|g| g.k_w_milli), cfg.k_w_milli),
             ),
             None => (cfg.k_v_milli, cfg.k_w_milli),
         };
@@ -368,8 +368,8 @@ impl<R: Real> Node<R> {
         let slot = self.mission.as_ref().and_then(|m| m.slot_of(header.sender));
         match msg {
             Message::NeighbourState(s) => {
-                if let Some(j) = slot {
-                    self.neighbours[j] = Some((s, now));
+                if let Some(n) = slot.and_then(|j| self.neighbours.get_mut(j)) {
+                    *n = Some((s, now));
                 }
             }
             Message::ConsensusGoal(g) => {
@@ -625,9 +625,10 @@ impl<R: Real> Node<R> {
         let mut any_fresh = false;
         let r = self.link.robot();
         let turned = R::from_milli(260);
-        for (i, (slot, out)) in r.sonar.iter().zip(ranges.iter_mut()).enumerate() {
-            if slot.at != self.sonar_seen[i].0 {
-                self.sonar_seen[i] = (slot.at, self.driven_m, pose.th_rad);
+        let slots = r.sonar.iter().zip(ranges.iter_mut());
+        for ((slot, out), seen) in slots.zip(self.sonar_seen.iter_mut()) {
+            if slot.at != seen.0 {
+                *seen = (slot.at, self.driven_m, pose.th_rad);
             }
             let range: R = R::from_milli(i32::from(slot.range_mm.min(5000)));
             match slot.age(now) {
@@ -636,7 +637,7 @@ impl<R: Real> Node<R> {
                     any_fresh = true;
                 }
                 Some(age) if age <= self.cfg.sonar_hold => {
-                    let (_, driven_then, th_then) = self.sonar_seen[i];
+                    let (_, driven_then, th_then) = *seen;
                     if (pose.th_rad - th_then).wrap_angle().abs() <= turned {
                         *out = Some((range - (self.driven_m - driven_then)).max(R::ZERO));
                     }
@@ -726,15 +727,21 @@ impl<R: Real> Node<R> {
         let href = *self.hand_ref.get_or_insert(h);
         let k = R::from_milli(i32::from(self.cfg.k_hand_milli));
         let (mut ux, mut uy) = (R::ZERO, R::ZERO);
-        let off =
-            |j: usize| -> (R, R) { (mm_to_m(m.offsets_mm[j].x_mm), mm_to_m(m.offsets_mm[j].y_mm)) };
+        let off = |j: usize| -> (R, R) {
+            let o = m.offsets_mm.get(j).copied().unwrap_or_default();
+            (mm_to_m(o.x_mm), mm_to_m(o.y_mm))
+        };
         let (dix, diy) = off(me);
         for j in 0..graph.len() {
             let a = graph.weight_milli(me, j);
             if a == 0 {
                 continue;
             }
-            let fresh = self.neighbours[j]
+            let fresh = self
+                .neighbours
+                .get(j)
+                .copied()
+                .flatten()
                 .filter(|(_, t)| now.saturating_since(*t) <= self.cfg.neighbour_max_age);
             let Some((s, _)) = fresh else {
                 return self.enter_fault(now, Fault::StaleNeighbour);

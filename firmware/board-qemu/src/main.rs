@@ -11,12 +11,13 @@
 #![no_std]
 #![no_main]
 
+mod logger;
+
 use core::sync::atomic::{AtomicU32, Ordering};
 
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{entry, exception};
 use cortex_m_semihosting::debug;
-use defmt_semihosting as _;
 use firmware::link::Event;
 use firmware::node::{Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
@@ -116,7 +117,8 @@ fn mission() -> Mission {
         max_rot_vel_mrad_s: 1000,
         epsilon_micro: 0,
     };
-    m.robot_ids[..2].copy_from_slice(&[1, 2]);
+    m.robot_ids[0] = 1;
+    m.robot_ids[1] = 2;
     m.adjacency_milli[0][1] = 1000;
     m.adjacency_milli[1][0] = 1000;
     m.offsets_mm[0] = PointMm {
@@ -159,11 +161,11 @@ fn main() -> ! {
         // Pioneer bytes in.
         let n = pioneer.read_into(&mut buf);
         if n > 0 {
-            node.handle_aria(now, &buf[..n]);
+            node.handle_aria(now, buf.get(..n).unwrap_or_default());
         }
         // Radio bytes in: decode frames; garbage costs only the frame it lands in.
         let n = radio.read_into(&mut buf);
-        let mut input = &buf[..n];
+        let mut input = buf.get(..n).unwrap_or_default();
         while !input.is_empty() {
             match decoder.feed(input) {
                 Feed::Consumed => break,
@@ -179,10 +181,10 @@ fn main() -> ! {
         }
         // Out: ARIA commands, then radio frames (one per call).
         let m = node.poll_aria(now, &mut buf);
-        pioneer.write_all(&buf[..m]);
+        pioneer.write_all(buf.get(..m).unwrap_or_default());
         while let Some(n) = node.poll_radio(now, &mut frame) {
-            if let Ok(k) = encode_stream(&frame[..n], &mut enc) {
-                radio.write_all(&enc[..k]);
+            if let Ok(k) = encode_stream(frame.get(..n).unwrap_or_default(), &mut enc) {
+                radio.write_all(enc.get(..k).unwrap_or_default());
             }
         }
         while let Some(e) = node.take_link_event() {

@@ -102,7 +102,9 @@ impl<T: AsRef<[u8]>> Frame<T> {
 
     /// Return the packet's bytes (without anything that follows it in the buffer).
     pub fn as_bytes(&self) -> &[u8] {
-        &self.buffer.as_ref()[..self.total_len()]
+        let b = self.buffer.as_ref();
+        // A checked frame holds its whole length; an unchecked one gets what it has.
+        b.get(..self.total_len()).unwrap_or(b)
     }
 
     /// Return the wrapped buffer.
@@ -164,7 +166,11 @@ impl<'a> PacketWriter<'a> {
     pub fn put_slice(&mut self, s: &[u8]) {
         let end = self.len.saturating_add(s.len());
         match self.buf.get_mut(self.len..end) {
-            Some(dst) if !self.overflow => dst.copy_from_slice(s),
+            Some(dst) if !self.overflow => {
+                for (d, b) in dst.iter_mut().zip(s) {
+                    *d = *b;
+                }
+            }
             _ => self.overflow = true,
         }
         self.len = end;
@@ -185,10 +191,10 @@ impl<'a> PacketWriter<'a> {
         if self.overflow || total > self.buf.len() {
             return Err(Error::Exhausted);
         }
-        let chk = checksum(&self.buf[field::ID..self.len]);
+        let chk = checksum(self.buf.get(field::ID..self.len).ok_or(Error::Exhausted)?);
         self.put_slice(&chk.to_be_bytes());
         // total <= MAX_EMIT_LEN < 256, so COUNT fits one byte.
-        self.buf[field::COUNT] = (total - HEADER_LEN) as u8;
+        *self.buf.get_mut(field::COUNT).ok_or(Error::Exhausted)? = (total - HEADER_LEN) as u8;
         Ok(total)
     }
 }

@@ -100,8 +100,11 @@ impl Receiver {
     /// and `feed` takes nothing.
     pub fn feed(&mut self, input: &[u8]) -> usize {
         self.release();
-        let n = input.len().min(RX_BUF_LEN - self.len);
-        self.buf[self.len..self.len + n].copy_from_slice(&input[..n]);
+        let free = self.buf.get_mut(self.len..).unwrap_or_default();
+        let n = input.len().min(free.len());
+        for (d, s) in free.iter_mut().zip(input) {
+            *d = *s;
+        }
         self.len += n;
         n
     }
@@ -110,26 +113,28 @@ impl Receiver {
     pub fn poll(&mut self) -> Option<Frame<&[u8]>> {
         self.release();
         loop {
-            let Some(start) = find_sync(&self.buf[..self.len]) else {
+            let Some(start) = find_sync(self.filled()) else {
                 // Keep a trailing 0xFA: it may be the first half of a header.
-                let keep = usize::from(self.len > 0 && self.buf[self.len - 1] == SYNC[0]);
-                self.skip(self.len - keep);
+                let keep = usize::from(self.filled().last() == Some(&SYNC[0]));
+                self.skip(self.len.saturating_sub(keep));
                 return None;
             };
             self.skip(start);
-            match judge(&self.buf[..self.len]) {
+            match judge(self.filled()) {
                 Candidate::Valid(n) => {
                     self.stats.frames = self.stats.frames.wrapping_add(1);
                     self.delivered = n;
-                    return Some(Frame::new_unchecked(&self.buf[..n]));
+                    return self.buf.get(..n).map(Frame::new_unchecked);
                 }
                 Candidate::BadCount => self.reject(false),
                 Candidate::BadChecksum => self.reject(true),
                 Candidate::Incomplete => {
                     // Does a complete valid frame start after the false header?
-                    let later = (1..self.len).find(|&i| {
-                        self.buf[i..].starts_with(&SYNC)
-                            && matches!(judge(&self.buf[i..self.len]), Candidate::Valid(_))
+                    let filled = self.filled();
+                    let later = (1..filled.len()).find(|&i| {
+                        filled.get(i..).is_some_and(|rest| {
+                            rest.starts_with(&SYNC) && matches!(judge(rest), Candidate::Valid(_))
+                        })
                     });
                     match later {
                         Some(i) => {
@@ -143,14 +148,27 @@ impl Receiver {
         }
     }
 
+    /// The bytes held.
+    fn filled(&self) -> &[u8] {
+        self.buf.get(..self.len).unwrap_or_default()
+    }
+
     /// Drop the frame delivered by the last `poll`.
     fn release(&mut self) {
         if self.delivered > 0 {
             let n = self.delivered;
             self.delivered = 0;
-            self.buf.copy_within(n..self.len, 0);
-            self.len -= n;
+            self.drop_front(n);
         }
+    }
+
+    /// Move the bytes after the first `n` to the front.
+    fn drop_front(&mut self, n: usize) {
+        let n = n.min(self.len);
+        if self.len <= self.buf.len() {
+            self.buf.copy_within(n..self.len, 0);
+        }
+        self.len -= n;
     }
 
     /// Drop a rejected candidate's first byte and rescan from the next one.
@@ -165,8 +183,7 @@ impl Receiver {
     /// Drop `n` bytes from the front.
     fn skip(&mut self, n: usize) {
         if n > 0 {
-            self.buf.copy_within(n..self.len, 0);
-            self.len -= n;
+            self.drop_front(n);
             self.stats.skipped_bytes = self.stats.skipped_bytes.wrapping_add(n as u32);
         }
     }

@@ -7,12 +7,14 @@
 #![no_std]
 #![no_main]
 
+#[path = "../logger.rs"]
+mod logger;
+
 use core::hint::black_box;
 use core::ptr::{addr_of, addr_of_mut};
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::debug;
-use defmt_semihosting as _;
 use firmware::node::{Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use firmware::wire::{Config, Flags, ServerPacket, Sip, SonarReading, Sync2Reply};
@@ -88,10 +90,10 @@ fn main() -> ! {
     node.poll_aria(t(0), &mut out);
     node.poll_aria(t(200), &mut out);
     let n = packet(ServerPacket::SyncEcho(0), &mut pkt);
-    node.handle_aria(t(200), &pkt[..n]);
+    node.handle_aria(t(200), pkt.get(..n).unwrap_or_default());
     node.poll_aria(t(210), &mut out);
     let n = packet(ServerPacket::SyncEcho(1), &mut pkt);
-    node.handle_aria(t(210), &pkt[..n]);
+    node.handle_aria(t(210), pkt.get(..n).unwrap_or_default());
     node.poll_aria(t(220), &mut out);
     let reply = Sync2Reply {
         name: "bench",
@@ -99,7 +101,7 @@ fn main() -> ! {
         subclass: "p3dx-sh",
     };
     let n = packet(ServerPacket::Sync2(reply), &mut pkt);
-    node.handle_aria(t(220), &pkt[..n]);
+    node.handle_aria(t(220), pkt.get(..n).unwrap_or_default());
     node.poll_aria(t(330), &mut out);
     let cfgp = Config {
         trans_vel_top_mm_s: 2200,
@@ -108,7 +110,7 @@ fn main() -> ! {
         ..Config::default()
     };
     let n = packet(ServerPacket::Config(cfgp), &mut pkt);
-    node.handle_aria(t(330), &pkt[..n]);
+    node.handle_aria(t(330), pkt.get(..n).unwrap_or_default());
     node.poll_aria(t(330), &mut out);
     // A SIP with a full sonar ring, an echo ahead-left.
     let mut sip = Sip {
@@ -131,7 +133,7 @@ fn main() -> ! {
         sip.xpos = sip.xpos.wrapping_add(30);
         let n = packet(ServerPacket::Sip(sip.clone()), &mut pkt);
         bench_start();
-        node.handle_aria(t(ms), black_box(&pkt[..n]));
+        node.handle_aria(t(ms), black_box(pkt.get(..n).unwrap_or_default()));
         let m = node.poll_aria(t(ms), &mut out);
         black_box(m);
         bench_stop();
