@@ -264,30 +264,15 @@ pub fn run(
             }
             serve_radio(slot, &mut buf, &mut stats.radio_bad[k], &mut stats.refused);
             // Client bytes in; a closed or broken socket ends the session.
-            let mut gone = false;
-            if let Some(c) = slot.client.as_mut() {
-                loop {
-                    match c.read(&mut buf) {
-                        Ok(0) => {
-                            gone = true;
-                            break;
-                        }
-                        Ok(m) => {
-                            stats.bytes_in[k] += m as u64;
-                            if let Some(f) = slot.log.as_mut() {
-                                let _ = writeln!(f, "C: {}", crate::aria::hex(&buf[..m]));
-                            }
-                            slot.pipe.borrow_mut().to_robot.extend_from_slice(&buf[..m]);
-                        }
-                        Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                        Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                        Err(_) => {
-                            gone = true;
-                            break;
-                        }
+            let gone = slot.client.as_mut().is_some_and(|c| {
+                drain(c, &mut buf, |bytes| {
+                    stats.bytes_in[k] += bytes.len() as u64;
+                    if let Some(f) = slot.log.as_mut() {
+                        let _ = writeln!(f, "C: {}", crate::aria::hex(bytes));
                     }
-                }
-            }
+                    slot.pipe.borrow_mut().to_robot.extend_from_slice(bytes);
+                })
+            });
             if gone {
                 slot.client = None;
                 sim.robots[k].pioneer.disconnect();
@@ -345,39 +330,24 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
     let Some(c) = slot.radio_client.as_mut() else {
         return;
     };
-    let mut gone = false;
-    loop {
-        match c.read(buf) {
-            Ok(0) => {
-                gone = true;
-                break;
-            }
-            Ok(m) => {
-                let mut input = &buf[..m];
-                let mut r = slot.radio.borrow_mut();
-                loop {
-                    match slot.radio_decoder.feed(input) {
-                        Feed::Consumed => break,
-                        Feed::Frame { frame, rest } => {
-                            r.to_air.push_back(frame.to_vec());
-                            r.frames_in += 1;
-                            input = rest;
-                        }
-                        Feed::Error { rest, .. } => {
-                            *bad += 1;
-                            input = rest;
-                        }
-                    }
+    let (radio, decoder) = (&slot.radio, &mut slot.radio_decoder);
+    let gone = drain(c, buf, |mut input| {
+        let mut r = radio.borrow_mut();
+        loop {
+            match decoder.feed(input) {
+                Feed::Consumed => break,
+                Feed::Frame { frame, rest } => {
+                    r.to_air.push_back(frame.to_vec());
+                    r.frames_in += 1;
+                    input = rest;
+                }
+                Feed::Error { rest, .. } => {
+                    *bad += 1;
+                    input = rest;
                 }
             }
-            Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-            Err(_) => {
-                gone = true;
-                break;
-            }
         }
-    }
+    });
     if gone {
         slot.radio_client = None;
     }
@@ -385,5 +355,19 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
     // has a radio of its own).
     if gone || slot.client.is_none() {
         slot.radio.borrow_mut().to_air.clear();
+    }
+}
+
+/// Read everything a non-blocking socket has now, passing each chunk to `take`; return
+/// true when the peer closed it or it broke.
+fn drain(c: &mut TcpStream, buf: &mut [u8], mut take: impl FnMut(&[u8])) -> bool {
+    loop {
+        match c.read(buf) {
+            Ok(0) => return true,
+            Ok(m) => take(&buf[..m]),
+            Err(e) if e.kind() == ErrorKind::WouldBlock => return false,
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+            Err(_) => return true,
+        }
     }
 }
