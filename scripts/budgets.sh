@@ -14,12 +14,22 @@ file=firmware/board-qemu/budgets.txt
 tmp=$(mktemp -d)
 out="$tmp/budgets.txt"
 echo "# measured by scripts/budgets.sh; goals: 32 KiB flash / 8 KiB RAM (M0), <= 8000 insns/tick (M0), <= 3000 (M4F)" > "$out"
+# flash (text + rodata + vector table + boot blocks + data) and static RAM (data + bss) of an ELF.
+sizes() {
+  "$bin/llvm-size" -A "$1" | awk '
+    $1==".text"||$1==".rodata"||$1==".vector_table"||$1==".boot2"||$1==".boot_info"{t+=$2} $1==".data"{d+=$2} $1==".bss"||$1==".uninit"{b+=$2}
+    END{print t+d, d+b}'
+}
+# The count of core::panicking entries linked in an ELF; their callers go to stderr.
+panics() {
+  echo "panic paths left in $2:" >&2
+  scripts/panic-sites.sh "$1" | sed 's/^/  /' >&2
+  "$bin/llvm-nm" --defined-only -C "$1" | grep -c ' core::panicking::' || true
+}
 for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
   (cd firmware/board-qemu && cargo build --release -q --bin tick_bench --target "$target" --target-dir target)
   elf=firmware/board-qemu/target/$target/release/tick_bench
-  read -r text data bss <<<"$("$bin/llvm-size" -A "$elf" | awk '
-    $1==".text"||$1==".rodata"||$1==".vector_table"{t+=$2} $1==".data"{d+=$2} $1==".bss"||$1==".uninit"{b+=$2}
-    END{print t+0, d+0, b+0}')"
+  read -r flash ram <<<"$(sizes "$elf")"
   log="$tmp/$target.log"
   report=$(timeout 120 qemu-system-arm -machine mps2-an386 -nographic -monitor none \
     -semihosting-config enable=on,target=native -serial null -d exec,nochain,in_asm -D "$log" -kernel "$elf" \
@@ -28,38 +38,29 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
   start=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_start"{print $1}')
   stop=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_stop"{print $1}')
   read -r windows lo hi mean <<<"$(python3 scripts/count-insns.py "$log" "$start" "$stop")"
-  panics=$("$bin/llvm-nm" --defined-only -C "$elf" | grep -c ' core::panicking::' || true)
-  echo "panic paths left in $target tick_bench (calls into core::panicking, by function):" >&2
-  scripts/panic-sites.sh "$elf" | sed 's/^/  /' >&2
+  n_panics=$(panics "$elf" "$target tick_bench")
   {
-    echo "$target flash_bytes $((text + data))"
-    echo "$target ram_static_bytes $((data + bss))"
+    echo "$target flash_bytes $flash"
+    echo "$target ram_static_bytes $ram"
     echo "$target stack_used_bytes $stack"
     echo "$target insns_per_tick_mean $mean"
     echo "$target insns_per_tick_max $hi"
-    echo "$target panic_symbols $panics"
+    echo "$target panic_symbols $n_panics"
   } >> "$out"
   rm -f "$log"
 done
 # The board binaries themselves (release): flash, static RAM, panic entries left.
-sizes() {
-  "$bin/llvm-size" -A "$1" | awk '
-    $1==".text"||$1==".rodata"||$1==".vector_table"||$1==".boot2"||$1==".boot_info"{t+=$2} $1==".data"{d+=$2} $1==".bss"||$1==".uninit"{b+=$2}
-    END{print t+d, d+b}'
-}
 (cd firmware/board-qemu && cargo build --release -q --bin board-qemu --target-dir target)
 (cd firmware/board-pico && cargo build --release -q --target-dir target)
 for b in board-qemu:firmware/board-qemu/target/thumbv7em-none-eabihf/release/board-qemu \
          board-pico:firmware/board-pico/target/thumbv6m-none-eabi/release/board-pico; do
   name=${b%%:*}; elf=${b#*:}
   read -r flash ram <<<"$(sizes "$elf")"
-  panics=$("$bin/llvm-nm" --defined-only -C "$elf" | grep -c ' core::panicking::' || true)
-  echo "panic paths left in $name:" >&2
-  scripts/panic-sites.sh "$elf" | sed 's/^/  /' >&2
+  n_panics=$(panics "$elf" "$name")
   {
     echo "$name flash_bytes $flash"
     echo "$name ram_static_bytes $ram"
-    echo "$name panic_symbols $panics"
+    echo "$name panic_symbols $n_panics"
   } >> "$out"
 done
 cat "$out"
