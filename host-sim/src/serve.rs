@@ -127,6 +127,21 @@ pub struct ServeOptions {
     pub external: Vec<u8>,
 }
 
+impl Default for ServeOptions {
+    /// MobileSim's ports on loopback, real time, until stopped, no radio, no byte log.
+    fn default() -> Self {
+        ServeOptions {
+            host: "127.0.0.1".into(),
+            port: 8101,
+            duration_s: None,
+            speed: 1.0,
+            log_bytes: None,
+            radio_port: None,
+            external: Vec::new(),
+        }
+    }
+}
+
 /// The bound sockets: one ARIA listener per robot, and one radio listener per robot when
 /// the options ask for a radio.
 #[derive(Debug)]
@@ -135,6 +150,18 @@ pub struct Listeners {
     pub aria: Vec<TcpListener>,
     /// Radio, same order; empty without a radio port.
     pub radio: Vec<TcpListener>,
+}
+
+impl Listeners {
+    /// The ports actually bound: ARIA, then radio (useful after binding port 0).
+    pub fn ports(&self) -> (Vec<u16>, Vec<u16>) {
+        let of = |v: &[TcpListener]| {
+            v.iter()
+                .filter_map(|l| l.local_addr().ok().map(|a| a.port()))
+                .collect()
+        };
+        (of(&self.aria), of(&self.radio))
+    }
 }
 
 struct Slot {

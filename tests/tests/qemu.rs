@@ -47,17 +47,15 @@ fn qemu_firmware_completes_case1_with_host_sim() {
     std::thread::spawn(move || {
         let mut sim = Sim::new(Scenario::load("case1-consensus").unwrap(), 1).unwrap();
         let opts = ServeOptions {
-            host: "127.0.0.1".into(),
             port: 0,
             duration_s: Some(120.0),
-            speed: 1.0,
-            log_bytes: None,
             radio_port: Some(0),
             external: vec![1],
+            ..ServeOptions::default()
         };
         let l = serve::bind(&sim, &opts).unwrap();
-        let port = |v: &Vec<std::net::TcpListener>| v[0].local_addr().unwrap().port();
-        port_tx.send((port(&l.aria), port(&l.radio))).unwrap();
+        let (aria, radio) = l.ports();
+        port_tx.send((aria[0], radio[0])).unwrap();
         let stats = serve::run(&mut sim, l, &opts, |_| stop_rx.try_recv().is_ok());
         report_tx.send((Report::of(&sim, 1.0), stats)).unwrap();
     });

@@ -44,24 +44,12 @@ fn start() -> (Vec<u16>, mpsc::Receiver<State>, mpsc::Sender<()>) {
     std::thread::spawn(move || {
         let mut sim = Sim::new(Scenario::from_toml(SCENARIO).unwrap(), 1).unwrap();
         let opts = ServeOptions {
-            host: "127.0.0.1".into(),
             port: 0,
             duration_s: Some(60.0),
-            speed: 1.0,
-            log_bytes: None,
-            radio_port: None,
-            external: vec![],
+            ..ServeOptions::default()
         };
         let listeners = serve::bind(&sim, &opts).unwrap();
-        ports_tx
-            .send(
-                listeners
-                    .aria
-                    .iter()
-                    .map(|l| l.local_addr().unwrap().port())
-                    .collect::<Vec<u16>>(),
-            )
-            .unwrap();
+        ports_tx.send(listeners.ports().0).unwrap();
         serve::run(&mut sim, listeners, &opts, |sim| {
             let p = &sim.robots[0].pioneer;
             let _ = state_tx.send((sim.now_ms, p.velocity().0, p.motors_enabled()));
@@ -176,19 +164,15 @@ fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
         let mission = host_sim::sim::mission(&scenario).unwrap();
         let mut sim = Sim::new(scenario, 1).unwrap();
         let opts = ServeOptions {
-            host: "127.0.0.1".into(),
             port: 0,
             duration_s: Some(60.0),
-            speed: 1.0,
-            log_bytes: None,
             radio_port: Some(0),
             external: vec![1],
+            ..ServeOptions::default()
         };
         let l = serve::bind(&sim, &opts).unwrap();
-        let port = |v: &Vec<std::net::TcpListener>| v[0].local_addr().unwrap().port();
-        ports_tx
-            .send((port(&l.aria), port(&l.radio), mission))
-            .unwrap();
+        let (aria, radio) = l.ports();
+        ports_tx.send((aria[0], radio[0], mission)).unwrap();
         let stats = serve::run(&mut sim, l, &opts, |sim| {
             let _ = goal_tx.send(sim.robots[1].brain.goal());
             stop_rx.try_recv().is_ok()
