@@ -151,6 +151,8 @@ pub struct NodeStats {
     pub frames_in: u32,
     /// Radio frames refused (integrity, tag, replay, ...).
     pub frames_refused: u32,
+    /// Radio frames from robots outside this robot's mission, dropped unauthenticated.
+    pub frames_ignored: u32,
     /// Radio frames sent.
     pub frames_out: u32,
     /// Faults entered.
@@ -360,9 +362,22 @@ impl<R: Real> Node<R> {
     /// Feed one radio frame (a datagram, or a frame decoded from the byte stream).
     pub fn handle_radio(&mut self, now: Instant, frame: &[u8]) {
         self.ensure_started(now);
-        let Ok((header, msg)) = self.radio.open(frame) else {
-            self.stats.frames_refused = self.stats.frames_refused.wrapping_add(1);
-            return;
+        // Only the operator and this robot's mission peers are heard; anyone else's frames
+        // are dropped before the MAC (they would be ignored anyway).
+        let mission = self.mission;
+        let wanted = |sender: u8| {
+            sender == OPERATOR_ID || mission.is_some_and(|m| m.slot_of(sender).is_some())
+        };
+        let (header, msg) = match self.radio.open_from(frame, wanted) {
+            Ok(opened) => opened,
+            Err(protocol::Error::Unwanted) => {
+                self.stats.frames_ignored = self.stats.frames_ignored.wrapping_add(1);
+                return;
+            }
+            Err(_) => {
+                self.stats.frames_refused = self.stats.frames_refused.wrapping_add(1);
+                return;
+            }
         };
         self.stats.frames_in = self.stats.frames_in.wrapping_add(1);
         let slot = self.mission.as_ref().and_then(|m| m.slot_of(header.sender));

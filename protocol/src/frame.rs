@@ -289,7 +289,20 @@ impl Endpoint {
     /// Check and decode a frame. Frames from this endpoint's own id are refused as
     /// replays (a radio hears itself).
     pub fn open(&mut self, frame: &[u8]) -> Result<(Header, Message)> {
-        let (header, msg) = open_keyed(&self.keyed, frame)?;
+        self.open_from(frame, |_| true)
+    }
+
+    /// As [`Self::open`], but a frame whose claimed sender `wanted` refuses is dropped
+    /// with [`Error::Unwanted`] once its CRC has passed and before the MAC is computed.
+    /// The claim is unauthenticated, so this is only for frames the receiver would ignore
+    /// anyway (robots outside its mission): it saves the MAC on every one of them, and a
+    /// forged sender id can do no more than a jammer could.
+    pub fn open_from(
+        &mut self,
+        frame: &[u8],
+        wanted: impl FnOnce(u8) -> bool,
+    ) -> Result<(Header, Message)> {
+        let (header, msg) = open_keyed(&self.keyed, frame, wanted)?;
         if header.sender == self.sender {
             return Err(Error::Replayed);
         }
@@ -306,7 +319,7 @@ pub fn seal_with(key: &Key, header: &Header, msg: &Message, out: &mut [u8]) -> R
 
 /// Check and decode a frame without replay protection.
 pub fn open_with(key: &Key, frame: &[u8]) -> Result<(Header, Message)> {
-    open_keyed(&Keyed::new(key), frame)
+    open_keyed(&Keyed::new(key), frame, |_| true)
 }
 
 fn seal_keyed(keyed: &Keyed, header: &Header, msg: &Message, out: &mut [u8]) -> Result<usize> {
@@ -332,7 +345,11 @@ fn seal_keyed(keyed: &Keyed, header: &Header, msg: &Message, out: &mut [u8]) -> 
     Ok(signed + TAG_LEN + CRC_LEN)
 }
 
-fn open_keyed(keyed: &Keyed, frame: &[u8]) -> Result<(Header, Message)> {
+fn open_keyed(
+    keyed: &Keyed,
+    frame: &[u8],
+    wanted: impl FnOnce(u8) -> bool,
+) -> Result<(Header, Message)> {
     if frame.len() < MIN_FRAME_LEN {
         return Err(Error::Truncated);
     }
@@ -347,6 +364,9 @@ fn open_keyed(keyed: &Keyed, frame: &[u8]) -> Result<(Header, Message)> {
         return Err(Error::UnknownVersion);
     }
     let (signed, carried) = body.split_at(body.len() - TAG_LEN);
+    if !wanted(signed[2]) {
+        return Err(Error::Unwanted);
+    }
     if !keyed.tag(signed).is_some_and(|t| tags_equal(&t, carried)) {
         return Err(Error::BadTag);
     }
@@ -424,6 +444,24 @@ mod test {
         assert_eq!(w.check(&h(1, 0, 101)), Err(Error::Replayed));
         // Other senders are independent.
         w.check(&h(2, 0, 0)).unwrap();
+    }
+
+    #[test]
+    fn open_from_drops_unwanted_senders_before_the_mac_and_checks_the_rest() {
+        let key = Key([7; 32]);
+        let msg = Message::FleetCommand(crate::FleetCommand::StopAll);
+        let (mut a, mut b) = (Endpoint::new(key.clone(), 3, 0), Endpoint::new(key, 5, 0));
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = a.seal(&msg, &mut buf).unwrap();
+        assert_eq!(b.open_from(&buf[..n], |s| s != 3), Err(Error::Unwanted));
+        // Not committed to the replay window: the same frame opens once wanted.
+        assert_eq!(b.open_from(&buf[..n], |s| s == 3).unwrap().1, msg);
+        // A wanted sender's damaged tag (CRC fixed up) is still a bad tag.
+        let n = a.seal(&msg, &mut buf).unwrap();
+        buf[n - CRC_LEN - 1] ^= 1;
+        let crc = crc16(&buf[..n - CRC_LEN]).to_le_bytes();
+        buf[n - CRC_LEN..n].copy_from_slice(&crc);
+        assert_eq!(b.open_from(&buf[..n], |_| true), Err(Error::BadTag));
     }
 
     #[test]

@@ -62,6 +62,9 @@ pub enum Error {
     BufferTooSmall,
     /// The replay window tracks as many senders as it can; a new one is refused.
     TooManyPeers,
+    /// The receiver does not want frames from this sender (checked before the MAC, on
+    /// the sender id the frame claims; see `Endpoint::open_from`).
+    Unwanted,
 }
 
 impl core::fmt::Display for Error {
@@ -77,6 +80,7 @@ impl core::fmt::Display for Error {
             Error::Malformed => "malformed payload",
             Error::BufferTooSmall => "output buffer too small",
             Error::TooManyPeers => "too many senders to track",
+            Error::Unwanted => "sender not wanted",
         })
     }
 }
