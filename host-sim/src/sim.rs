@@ -213,6 +213,35 @@ pub struct Sim {
     robot_grid: Grid,
     /// Per robot: do not poll its node before this.
     due: Vec<Instant>,
+    /// Bounding circles of the obstacles.
+    obstacle_bounds: Vec<(V2, f64)>,
+    /// Reused buffers of the sonar model.
+    scratch: Vec<usize>,
+    scratch_shapes: Vec<Shape>,
+}
+
+/// The sonar's cone: 30° wide, echoes up to 5 m.
+const SONAR_HALF_CONE_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+const SONAR_REACH_M: f64 = 5.0;
+
+/// Can a ray from `o` within the sonar's half-cone of the unit `axis`, no longer than
+/// its reach, touch the disc `(c, r)`? Exact up to a tiny margin on the safe side: the
+/// disc meets the cone when the angle between the axis and `c − o` is at most the
+/// half-cone plus the disc's angular radius β (sin β = r / d); in cosines, with
+/// `along = (c − o)·axis`: `along ≥ cos h · √(d² − r²) − sin h · r`.
+fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
+    let (vx, vy) = (c.x - o.x, c.y - o.y);
+    let d2 = vx * vx + vy * vy;
+    let reach = SONAR_REACH_M + r + 1e-6;
+    if d2 > reach * reach {
+        return false;
+    }
+    if d2 <= r * r {
+        return true;
+    }
+    let along = vx * axis.x + vy * axis.y;
+    let (sin_h, cos_h) = SONAR_HALF_CONE_RAD.sin_cos();
+    along >= cos_h * (d2 - r * r).sqrt() - sin_h * r - 1e-9 * (1.0 + d2.sqrt())
 }
 
 /// Success tolerance: within 0.10 m of the goal (design.md §2).
@@ -428,9 +457,13 @@ impl Sim {
             serial_faults: 0,
             robot_grid: Grid::new(2.0),
             due: Vec::new(),
+            obstacle_bounds: Vec::new(),
+            scratch: Vec::new(),
+            scratch_shapes: Vec::new(),
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
+            sim.obstacle_bounds = sim.obstacles.iter().map(Shape::bound).collect();
             sim.rebuild_robot_grid();
             sim
         })
@@ -749,14 +782,26 @@ impl Sim {
             y + sx * th.sin() + sy * th.cos(),
         );
         let heading = th + deg(f64::from(s.heading_deg));
-        let mut near = Vec::new();
+        // Only what a ray of the cone can reach: within range and inside the 30° cone
+        // (a conservative test on bounding circles, so the echoes are exactly those of
+        // casting every ray at everything near).
+        let axis = V2::new(heading.cos(), heading.sin());
+        let mut near = std::mem::take(&mut self.scratch);
+        let mut others = std::mem::take(&mut self.scratch_shapes);
+        others.clear();
         self.robot_grid.query(o, 5.2, &mut near);
-        let others: Vec<Shape> = near
-            .iter()
-            .filter(|&&j| j != i)
-            .map(|&j| self.shape_of(j, self.robots[j].pose))
-            .collect();
+        for &j in near.iter().filter(|&&j| j != i) {
+            let sh = self.shape_of(j, self.robots[j].pose);
+            let (c, r) = sh.bound();
+            if in_cone(o, axis, c, r) {
+                others.push(sh);
+            }
+        }
         self.obstacle_grid.query(o, 5.2, &mut near);
+        near.retain(|&k| {
+            let (c, r) = self.obstacle_bounds[k];
+            in_cone(o, axis, c, r)
+        });
         let mut best = f64::INFINITY;
         // Seven rays across the 30° cone; the nearest echo wins.
         for k in -3..=3 {
@@ -778,6 +823,8 @@ impl Sim {
                 }
             }
         }
+        self.scratch = near;
+        self.scratch_shapes = others;
         if !best.is_finite() || best > 5.0 {
             return Some(5000);
         }
