@@ -127,6 +127,25 @@ pub struct Fx(pub i32);
 const FRAC: u32 = 16;
 const ONE_BITS: i64 = 1 << FRAC;
 
+/// The exact product of two `i32` as `i64`, from 16-bit halves and 32-bit multiplies: a
+/// Cortex-M0 has no 32 × 32 → 64 multiply, and the compiler's `i64 × i64` is a library
+/// call (`__aeabi_lmul`) several times longer.
+#[inline]
+pub fn wide_mul(a: i32, b: i32) -> i64 {
+    let (ua, ub) = (a.unsigned_abs(), b.unsigned_abs());
+    let (ah, al) = (ua >> 16, ua & 0xFFFF);
+    let (bh, bl) = (ub >> 16, ub & 0xFFFF);
+    // ah, bh <= 2^15 and al, bl < 2^16: no partial product overflows 32 bits.
+    let mid = u64::from(ah * bl) + u64::from(al * bh);
+    let mag = (u64::from(ah * bh) << 32) + (mid << 16) + u64::from(al * bl);
+    // mag <= 2^62.
+    if (a < 0) != (b < 0) {
+        -(mag as i64)
+    } else {
+        mag as i64
+    }
+}
+
 fn sat(v: i64) -> Fx {
     Fx(v.clamp(i64::from(i32::MIN + 1), i64::from(i32::MAX)) as i32)
 }
@@ -156,9 +175,16 @@ impl Sub for Fx {
 impl Mul for Fx {
     type Output = Fx;
     fn mul(self, o: Fx) -> Fx {
-        let p = i64::from(self.0) * i64::from(o.0);
-        // Round to nearest.
-        sat((p + (ONE_BITS >> 1)) >> FRAC)
+        // (a·b + 2^15) >> 16, rounding to nearest, from 16-bit halves: with a = ah·2^16 +
+        // al (ah signed, al unsigned), a·b + 2^15 = 2^16 (ah·bh·2^16 + ah·bl + al·bh) +
+        // (al·bl + 2^15), and the last term is non-negative, so the shift distributes.
+        // Each product fits 32 bits (a Cortex-M0 MULS); only additions are 64-bit.
+        let (a, b) = (self.0, o.0);
+        let (ah, al) = (a >> FRAC, (a as u32) & 0xFFFF);
+        let (bh, bl) = (b >> FRAC, (b as u32) & 0xFFFF);
+        let low = (al * bl + 0x8000) >> FRAC;
+        let cross = i64::from(ah * bl as i32) + i64::from(al as i32 * bh);
+        sat((i64::from(ah * bh) << FRAC) + cross + i64::from(low))
     }
 }
 impl Div for Fx {
@@ -201,6 +227,35 @@ pub const fn isqrt_u64(n: u64) -> u64 {
     result
 }
 
+/// `floor(√(v · 2^16))`, the Q16.16 square root of the Q16.16 `v`, digit by digit on
+/// 32-bit words: two bits of the radicand come in per step, the remainder stays below
+/// 2 · root + 1 < 2^25, so nothing is 64-bit (same result as `isqrt_u64(v << 16)`).
+pub const fn sqrt_q16(v: u32) -> u32 {
+    // The radicand v · 2^16 has 48 bits: 24 two-bit digits, the low 8 of them zero.
+    // Skip the leading zero digits.
+    let lz = v.leading_zeros();
+    let mut digit = (32 - lz).div_ceil(2) + 8;
+    let (mut rem, mut root) = (0u32, 0u32);
+    while digit > 0 {
+        digit -= 1;
+        // Digit k covers radicand bits 2k+1..2k of v · 2^16, i.e. bits 2k−15..2k−16 of v.
+        let pair = if digit >= 8 {
+            (v >> (2 * digit - 16)) & 0b11
+        } else {
+            0
+        };
+        rem = (rem << 2) | pair;
+        let trial = (root << 2) | 1;
+        if rem >= trial {
+            rem -= trial;
+            root = (root << 1) | 1;
+        } else {
+            root <<= 1;
+        }
+    }
+    root
+}
+
 /// π/2 in Q16.16.
 const HALF_PI: i64 = 102_944;
 /// π in Q16.16.
@@ -217,27 +272,34 @@ fn atan_unit(z: i64) -> i64 {
         -91_410_947,
         22_371_463,
     ];
-    let z30 = z << 14;
-    let z2 = (z30 * z30) >> 30;
+    // z <= 1.0, so z30 <= 2^30, and |acc| stays below c1 < 2^31: every product is of two
+    // i32 values.
+    let z30 = (z << 14) as i32;
+    let z2 = (wide_mul(z30, z30) >> 30) as i32;
     let mut acc = C[4];
     for &c in C[..4].iter().rev() {
-        acc = c + ((acc * z2) >> 30);
+        acc = c + (wide_mul(acc as i32, z2) >> 30);
     }
     // Back to Q16 with rounding.
-    (((acc * z30) >> 30) + (1 << 13)) >> 14
+    ((wide_mul(acc as i32, z30) >> 30) + (1 << 13)) >> 14
 }
 
 /// sin(x) for x in [−π/2, π/2], Q16.16 (Taylor to x⁹ in Q30, error < 4e-6).
 fn sin_half(x: i64) -> i64 {
-    let x30 = x << 14; // Q30
-    let x2 = (x30 * x30) >> 30;
+    // |x| <= π/2: x30 < 2^31, x²/k < 2^31 for k >= 6 and 0 < t <= 2^30, so every
+    // product is of two i32 values.
+    let x30 = (x << 14) as i32; // Q30
+    let x2 = wide_mul(x30, x30) >> 30;
     // x (1 - x²/6 (1 - x²/20 (1 - x²/42 (1 - x²/72))))
     let one = 1i64 << 30;
-    let mut t = one - x2 / 72;
-    t = one - (((x2 / 42) * t) >> 30);
-    t = one - (((x2 / 20) * t) >> 30);
-    t = one - (((x2 / 6) * t) >> 30);
-    ((x30 * t) >> 30) >> 14
+    // 0 <= x² < 2^32: the divisions by constants are 32-bit ones.
+    let x2 = x2 as u32;
+    let step = |k: u32, t: i64| one - (wide_mul((x2 / k) as i32, t as i32) >> 30);
+    let mut t = one - i64::from(x2 / 72);
+    t = step(42, t);
+    t = step(20, t);
+    t = step(6, t);
+    (wide_mul(x30, t as i32) >> 30) >> 14
 }
 
 impl Real for Fx {
@@ -248,13 +310,13 @@ impl Real for Fx {
         // v × 65.536 by multiply and shift (2^32 / 1000 = 4294967.296): no 64-bit
         // division, which a Cortex-M0 does in software. Within half an LSB of exact for
         // |v| up to 10^6.
-        sat((i64::from(v) * 4_294_967 + (1 << 15)) >> FRAC)
+        sat((wide_mul(v, 4_294_967) + (1 << 15)) >> FRAC)
     }
     fn from_int(v: i32) -> Fx {
         sat(i64::from(v) * ONE_BITS)
     }
     fn to_milli(self) -> i32 {
-        let n = i64::from(self.0) * 1000;
+        let n = wide_mul(self.0, 1000);
         let r = if n >= 0 {
             (n + (ONE_BITS >> 1)) >> FRAC
         } else {
@@ -269,7 +331,7 @@ impl Real for Fx {
         if self.0 <= 0 {
             return Fx(0);
         }
-        sat(isqrt_u64((self.0 as u64) << FRAC) as i64)
+        Fx(sqrt_q16(self.0 as u32) as i32)
     }
     fn atan2(self, x: Fx) -> Fx {
         let (y, x) = (i64::from(self.0), i64::from(x.0));
@@ -299,12 +361,17 @@ impl Real for Fx {
     }
     fn wrap_angle(self) -> Fx {
         // 2π rounded to the nearest LSB (π + π would be 0.8 LSB short).
-        const TWO_PI: i64 = 411_775;
-        let mut a = i64::from(self.0).rem_euclid(TWO_PI);
-        if a > PI_BITS {
+        const TWO_PI: i32 = 411_775;
+        const PI: i32 = PI_BITS as i32;
+        // Already in (−π, π] (the common case): as it is, no division.
+        if self.0 > -PI && self.0 <= PI {
+            return self;
+        }
+        let mut a = self.0.rem_euclid(TWO_PI);
+        if a > PI {
             a -= TWO_PI;
         }
-        Fx(a as i32)
+        Fx(a)
     }
     fn sin(self) -> Fx {
         // Reduce to (−π, π], then fold into [−π/2, π/2].
@@ -389,6 +456,76 @@ mod test {
     impl SqrtViaReal for f32 {
         fn sqrt_via_real(self) -> f64 {
             f64::from(<f32 as Real>::sqrt(self))
+        }
+    }
+
+    #[test]
+    fn fx_mul_and_sqrt_match_their_64_bit_definitions() {
+        let mut x = 0x0bad_cafe_dead_beefu64;
+        let edges = [
+            0,
+            1,
+            -1,
+            0x7FFF,
+            0x8000,
+            0xFFFF,
+            0x1_0000,
+            -0x1_0000,
+            i32::MAX,
+            i32::MIN + 1,
+        ];
+        let mut cases: std::vec::Vec<(i32, i32)> = std::vec::Vec::new();
+        for &a in &edges {
+            for &b in &edges {
+                cases.push((a, b));
+            }
+        }
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            // Mostly the magnitudes the controllers use, some anywhere.
+            let shift = (x >> 60) as u32;
+            cases.push(((x as i32) >> shift, ((x >> 32) as i32) >> shift));
+        }
+        for (a, b) in cases {
+            let want = sat((i64::from(a) * i64::from(b) + (ONE_BITS >> 1)) >> FRAC);
+            assert_eq!(Fx(a) * Fx(b), want, "{a} × {b}");
+            let v = a.unsigned_abs() >> 1;
+            assert_eq!(
+                u64::from(sqrt_q16(v)),
+                isqrt_u64(u64::from(v) << FRAC),
+                "√{v}"
+            );
+        }
+    }
+
+    #[test]
+    fn wide_mul_is_the_exact_product() {
+        let edges = [
+            0,
+            1,
+            -1,
+            2,
+            0xFFFF,
+            0x1_0000,
+            -0x1_0000,
+            i32::MAX,
+            i32::MIN,
+            i32::MIN + 1,
+        ];
+        for &a in &edges {
+            for &b in &edges {
+                assert_eq!(wide_mul(a, b), i64::from(a) * i64::from(b), "{a} × {b}");
+            }
+        }
+        let mut x = 0x1234_5678_9abc_def0u64;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let (a, b) = (x as i32, (x >> 32) as i32);
+            assert_eq!(wide_mul(a, b), i64::from(a) * i64::from(b), "{a} × {b}");
         }
     }
 
