@@ -88,6 +88,36 @@ pub trait Real:
     }
 }
 
+// f32 sine and cosine in f32 arithmetic only: libm's sinf/cosf evaluate in f64, which a
+// Cortex-M4F (single-precision FPU) runs in software, about 1 200 instructions a call.
+// Cody–Waite reduction by π/2 (three-part π/2, the first two parts short enough that k·part
+// is exact for |k| < 2^12), then Cephes' minimax polynomials on [−π/4, π/4]; error within
+// about 1e-7 for the angles a robot meets (|x| below a few thousand radians).
+
+/// π/2 in three parts.
+const PIO2_1: f32 = 1.570_312_5;
+const PIO2_2: f32 = 4.837_513e-4;
+const PIO2_3: f32 = 7.549_79e-8;
+
+/// `x = k·π/2 + r`, |r| <= π/4 (about).
+fn reduce_half_pi(x: f32) -> (i32, f32) {
+    let t = x * core::f32::consts::FRAC_2_PI;
+    // Round to nearest; `as` saturates (and maps NaN to 0), a hardware conversion.
+    let k = (t + if t >= 0.0 { 0.5 } else { -0.5 }) as i32;
+    let kf = k as f32;
+    (k, ((x - kf * PIO2_1) - kf * PIO2_2) - kf * PIO2_3)
+}
+
+fn sin_kernel(r: f32) -> f32 {
+    let z = r * r;
+    ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r
+}
+
+fn cos_kernel(r: f32) -> f32 {
+    let z = r * r;
+    ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0
+}
+
 impl Real for f32 {
     const ZERO: f32 = 0.0;
     const ONE: f32 = 1.0;
@@ -112,10 +142,22 @@ impl Real for f32 {
         libm::atan2f(self, x)
     }
     fn sin(self) -> f32 {
-        libm::sinf(self)
+        let (k, r) = reduce_half_pi(self);
+        match k & 3 {
+            0 => sin_kernel(r),
+            1 => cos_kernel(r),
+            2 => -sin_kernel(r),
+            _ => -cos_kernel(r),
+        }
     }
     fn cos(self) -> f32 {
-        libm::cosf(self)
+        let (k, r) = reduce_half_pi(self);
+        match k & 3 {
+            0 => cos_kernel(r),
+            1 => -sin_kernel(r),
+            2 => -cos_kernel(r),
+            _ => sin_kernel(r),
+        }
     }
 }
 
@@ -565,6 +607,18 @@ mod test {
             assert!((f64::from(sf) - a.sin()).abs() < 1e-6);
             assert!((f64::from(cf) - a.cos()).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn f32_sin_cos_match_std_over_many_turns() {
+        let mut worst = 0f64;
+        for i in -200_000..200_000 {
+            let a = i as f32 * 0.000_5;
+            let x = f64::from(a);
+            let (s, c) = (f64::from(Real::sin(a)), f64::from(Real::cos(a)));
+            worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
+        }
+        assert!(worst < 2e-7, "worst {worst}");
     }
 
     #[test]
