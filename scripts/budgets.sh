@@ -35,6 +35,7 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
     -semihosting-config enable=on,target=native -serial null -d exec,nochain,in_asm -D "$log" -kernel "$elf" \
     | defmt-print -e "$elf")
   stack=$(sed -n 's/.*stack-used \([0-9]*\).*/\1/p' <<<"$report")
+  stack_tick=$(sed -n 's/.*stack-tick \([0-9]*\).*/\1/p' <<<"$report")
   start=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_start"{print $1}')
   stop=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_stop"{print $1}')
   read -r windows lo hi mean <<<"$(python3 scripts/count-insns.py "$log" "$start" "$stop")"
@@ -43,6 +44,7 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
     echo "$target flash_bytes $flash"
     echo "$target ram_static_bytes $ram"
     echo "$target stack_used_bytes $stack"
+    echo "$target stack_tick_bytes $stack_tick"
     echo "$target insns_per_tick_mean $mean"
     echo "$target insns_per_tick_max $hi"
     echo "$target panic_symbols $n_panics"
@@ -72,7 +74,8 @@ fi
 [ -f "$file" ] || { echo "no $file: run scripts/budgets.sh --write" >&2; exit 1; }
 # Fail when a figure grows more than 3 % over the committed one.
 awk 'NR==FNR { if ($1 !~ /^#/) want[$1" "$2]=$3; next }
-     $1 !~ /^#/ { k=$1" "$2; slack = ($2 == "panic_symbols") ? 0 : want[k] * 0.03 + 16
-                  if ((k in want) && $3 > want[k] + slack) { print "over budget: " k " " $3 " > " want[k]; bad=1 } }
+     $1 !~ /^#/ { k=$1" "$2; if (!(k in want)) next
+                  slack = ($2 == "panic_symbols") ? 0 : want[k] * 0.03 + 16
+                  if ($3 > want[k] + slack) { print "over budget: " k " " $3 " > " want[k]; bad=1 } }
      END { exit bad }' "$file" "$out"
 echo "within the committed budgets"

@@ -128,6 +128,10 @@ fn main() -> ! {
     }
     let mut ms = 400;
     let mut ticks = 0;
+    // Deepest so far (boot, Node construction, handshake); then paint again below the
+    // live stack for the deepest the control ticks alone reach.
+    let used_boot = stack_top - deepest(lo, stack_top);
+    let (lo_tick, _) = paint();
     for _ in 0..100 {
         ms += 100;
         sip.xpos = sip.xpos.wrapping_add(30);
@@ -139,13 +143,15 @@ fn main() -> ! {
         bench_stop();
         ticks += 1;
     }
-    let used = stack_top - deepest(lo, stack_top);
+    let used = used_boot.max(stack_top - deepest(lo, stack_top));
+    let used_tick = stack_top - deepest(lo_tick, stack_top);
     defmt::println!(
-        "ticks {=u32} ticks-run {=u32} phase {} stack-used {=u32}",
+        "ticks {=u32} ticks-run {=u32} phase {} stack-used {=u32} stack-tick {=u32}",
         ticks,
         node.stats().ticks,
         node.phase(),
-        used as u32
+        used as u32,
+        used_tick as u32
     );
     debug::exit(debug::EXIT_SUCCESS);
     loop {
