@@ -363,7 +363,7 @@ impl<R: Real> Node<R> {
     pub fn handle_radio(&mut self, now: Instant, frame: &[u8]) {
         self.ensure_started(now);
         // Only the operator and this robot's mission peers are heard; anyone else's frames
-        // are dropped before the MAC (they would be ignored anyway).
+        // are dropped unchecked (they would be ignored anyway).
         let mission = self.mission;
         let wanted = |sender: u8| {
             sender == OPERATOR_ID || mission.is_some_and(|m| m.slot_of(sender).is_some())

@@ -178,7 +178,8 @@ struct Flight {
     at_ms: u64,
     seq: u64,
     to: usize,
-    frame: Vec<u8>,
+    /// Shared by every copy of one broadcast.
+    frame: std::rc::Rc<[u8]>,
 }
 
 /// The simulation.
@@ -552,8 +553,7 @@ impl Sim {
                 self.robots[i].pioneer.receive(now, &bytes);
             }
             while let Some(n) = self.robots[i].brain.poll_radio(now, &mut buf) {
-                let frame = buf[..n].to_vec();
-                self.broadcast(i, frame);
+                self.broadcast(i, &buf[..n]);
             }
             self.due[i] = self.robots[i].brain.poll_at();
         }
@@ -625,7 +625,8 @@ impl Sim {
         }
     }
 
-    fn broadcast(&mut self, from: usize, frame: Vec<u8>) {
+    fn broadcast(&mut self, from: usize, frame: &[u8]) {
+        let frame: std::rc::Rc<[u8]> = frame.into();
         self.radio_sent += 1;
         let cfg = self.scenario.radio.clone();
         let p = self.robots[from].pose;

@@ -293,10 +293,11 @@ impl Endpoint {
     }
 
     /// As [`Self::open`], but a frame whose claimed sender `wanted` refuses is dropped
-    /// with [`Error::Unwanted`] once its CRC has passed and before the MAC is computed.
-    /// The claim is unauthenticated, so this is only for frames the receiver would ignore
-    /// anyway (robots outside its mission): it saves the MAC on every one of them, and a
-    /// forged sender id can do no more than a jammer could.
+    /// with [`Error::Unwanted`] before its CRC and MAC are computed. The claim is
+    /// unchecked, so this is only for frames the receiver would ignore anyway (robots
+    /// outside its mission): it saves both on every one of them. A frame whose sender byte
+    /// was damaged into an unwanted one would have failed its CRC anyway, and a forged
+    /// sender id can do no more than a jammer could.
     pub fn open_from(
         &mut self,
         frame: &[u8],
@@ -356,6 +357,9 @@ fn open_keyed(
     if frame.len() > MAX_FRAME_LEN {
         return Err(Error::Oversized);
     }
+    if !wanted(frame[2]) {
+        return Err(Error::Unwanted);
+    }
     let (body, crc) = frame.split_at(frame.len() - CRC_LEN);
     if crc16(body) != u16::from_le_bytes([crc[0], crc[1]]) {
         return Err(Error::BadIntegrity);
@@ -364,9 +368,6 @@ fn open_keyed(
         return Err(Error::UnknownVersion);
     }
     let (signed, carried) = body.split_at(body.len() - TAG_LEN);
-    if !wanted(signed[2]) {
-        return Err(Error::Unwanted);
-    }
     if !keyed.tag(signed).is_some_and(|t| tags_equal(&t, carried)) {
         return Err(Error::BadTag);
     }
