@@ -790,7 +790,23 @@ impl Sim {
         let mut near = std::mem::take(&mut self.scratch);
         let mut others = std::mem::take(&mut self.scratch_shapes);
         others.clear();
-        self.robot_grid.query(o, 5.2, &mut near);
+        // The sector's bounding box: the apex and points along the 5 m arc, widened by more
+        // than the arc's sagitta between them.
+        let (mut lo, mut hi) = (o, o);
+        for k in -2..=2 {
+            let a = heading + deg(7.5 * f64::from(k));
+            let p = V2::new(o.x + SONAR_REACH_M * a.cos(), o.y + SONAR_REACH_M * a.sin());
+            (lo, hi) = (
+                V2::new(lo.x.min(p.x), lo.y.min(p.y)),
+                V2::new(hi.x.max(p.x), hi.y.max(p.y)),
+            );
+        }
+        let pad = 0.05;
+        let (lo, hi) = (
+            V2::new(lo.x - pad, lo.y - pad),
+            V2::new(hi.x + pad, hi.y + pad),
+        );
+        self.robot_grid.query_box(lo, hi, &mut near);
         for &j in near.iter().filter(|&&j| j != i) {
             let sh = self.shape_of(j, self.robots[j].pose);
             let (c, r) = sh.bound();
@@ -798,7 +814,7 @@ impl Sim {
                 others.push(sh);
             }
         }
-        self.obstacle_grid.query(o, 5.2, &mut near);
+        self.obstacle_grid.query_box(lo, hi, &mut near);
         near.retain(|&k| {
             let (c, r) = self.obstacle_bounds[k];
             in_cone(o, axis, c, r)

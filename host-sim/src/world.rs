@@ -329,15 +329,20 @@ impl Grid {
 
     /// Items whose bounding circles may meet the disc `(c, r)` (ascending, no repeats).
     pub fn query(&self, c: V2, r: f64, out: &mut Vec<usize>) {
+        self.query_box(V2::new(c.x - r, c.y - r), V2::new(c.x + r, c.y + r), out);
+    }
+
+    /// List (sorted) every item whose bounding circle may touch the box `lo`..`hi`.
+    pub fn query_box(&self, lo: V2, hi: V2, out: &mut Vec<usize>) {
         out.clear();
         if self.cells.is_empty() {
             return;
         }
-        let r = r + self.max_r;
+        let r = self.max_r;
         let (ox, oy) = self.origin;
         let (w, h) = self.size;
-        let (x0, y0) = self.key(c.x - r, c.y - r);
-        let (x1, y1) = self.key(c.x + r, c.y + r);
+        let (x0, y0) = self.key(lo.x - r, lo.y - r);
+        let (x1, y1) = self.key(hi.x + r, hi.y + r);
         for gy in y0.max(oy)..=y1.min(oy + h - 1) {
             for gx in x0.max(ox)..=x1.min(ox + w - 1) {
                 out.extend_from_slice(&self.cells[((gy - oy) * w + (gx - ox)) as usize]);
