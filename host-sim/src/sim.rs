@@ -842,7 +842,7 @@ impl Sim {
         }
         self.scratch = near;
         self.scratch_shapes = others;
-        if !best.is_finite() || best > 5.0 {
+        if !best.is_finite() || best > SONAR_REACH_M {
             return Some(5000);
         }
         if noise.sonar_sigma_m > 0.0 {
@@ -851,6 +851,6 @@ impl Sim {
             best +=
                 noise.sonar_sigma_m * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
         }
-        Some((best.clamp(0.1, 5.0) * 1000.0).round() as u16)
+        Some((best.clamp(0.1, SONAR_REACH_M) * 1000.0).round() as u16)
     }
 }
