@@ -277,8 +277,10 @@ impl Graph {
 }
 
 /// How many of its own past round values a robot keeps (and how far it may run ahead of
-/// the slowest robot it has heard of).
-pub const HISTORY: usize = 16;
+/// the slowest robot it has heard of). 8 rather than 16 takes the agreement from 2.7 to
+/// 1.6 kB of RAM (8 peers × HISTORY values): a robot ahead waits for laggards sooner,
+/// and the loss, duplication and reordering tests give the same goals.
+pub const HISTORY: usize = 8;
 
 /// Rounds of the distributed agreement by default: 0 = as many as the graph needs
 /// ([`Graph::rounds_needed`]).
