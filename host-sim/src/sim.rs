@@ -245,6 +245,15 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
     along >= cos_h * (d2 - r * r).sqrt() - sin_h * r - 1e-9 * (1.0 + d2.sqrt())
 }
 
+/// Are the bounding circles `a` and `b` more than `m` (>= 0) apart, for sure? Then so are
+/// the shapes inside them, whose clearance need not be computed. A margin of 1e-9 m keeps
+/// rounding on the safe side, so the answers are those of computing every clearance.
+fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
+    let s = m.max(0.0) + a.1 + b.1 + 1e-9;
+    let (dx, dy) = (a.0.x - b.0.x, a.0.y - b.0.y);
+    s.is_finite() && dx * dx + dy * dy > s * s
+}
+
 /// Success tolerance: within 0.10 m of the goal (design.md §2).
 pub const GOAL_TOL_M: f64 = 0.10;
 
@@ -720,6 +729,15 @@ impl Sim {
             let mut hit = false;
             self.obstacle_grid.query(c, r + 0.1, &mut near);
             for &o in &near {
+                // Bounding circles farther apart than the smallest clearance so far: no
+                // contact and no new minimum can come of this pair.
+                if apart(
+                    (c, r),
+                    self.obstacle_bounds[o],
+                    self.min_obstacle_clearance_m,
+                ) {
+                    continue;
+                }
                 let d = clearance(&shape, &self.obstacles[o]);
                 self.min_obstacle_clearance_m = self.min_obstacle_clearance_m.min(d.max(0.0));
                 if d <= 0.0 {
@@ -734,13 +752,22 @@ impl Sim {
                 // Against the other's proposal and its current pose: neither may overlap.
                 let other_now = self.shape_of(j, self.robots[j].pose);
                 let other_next = self.shape_of(j, proposals[j].0);
-                let d = clearance(&shape, &other_now).min(clearance(&shape, &other_next));
                 if j > i {
-                    self.min_robot_clearance_m = self.min_robot_clearance_m.min(clearance(
-                        &self.shape_of(i, self.robots[i].pose),
-                        &other_now,
-                    ));
+                    let mine_now = self.shape_of(i, self.robots[i].pose);
+                    if !apart(
+                        mine_now.bound(),
+                        other_now.bound(),
+                        self.min_robot_clearance_m,
+                    ) {
+                        self.min_robot_clearance_m = self
+                            .min_robot_clearance_m
+                            .min(clearance(&mine_now, &other_now));
+                    }
                 }
+                if apart((c, r), other_now.bound(), 0.0) && apart((c, r), other_next.bound(), 0.0) {
+                    continue;
+                }
+                let d = clearance(&shape, &other_now).min(clearance(&shape, &other_next));
                 if d <= 0.0 {
                     hit = true;
                 }
