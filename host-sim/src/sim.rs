@@ -820,9 +820,17 @@ impl Sim {
         // The sector's bounding box: the apex and points along the 5 m arc, widened by more
         // than the arc's sagitta between them.
         let (mut lo, mut hi) = (o, o);
-        for k in -2..=2 {
-            let a = heading + deg(7.5 * f64::from(k));
-            let p = V2::new(o.x + SONAR_REACH_M * a.cos(), o.y + SONAR_REACH_M * a.sin());
+        // (Rotations of the axis by fixed angles: rounding is far inside the padding.)
+        const ARC: [(f64, f64); 5] = [
+            (0.965_925_826_289_068_3, -0.258_819_045_102_520_76),
+            (0.991_444_861_373_810_4, -0.130_526_192_220_051_6),
+            (1.0, 0.0),
+            (0.991_444_861_373_810_4, 0.130_526_192_220_051_6),
+            (0.965_925_826_289_068_3, 0.258_819_045_102_520_76),
+        ];
+        for (c, s) in ARC {
+            let (ux, uy) = (axis.x * c - axis.y * s, axis.x * s + axis.y * c);
+            let p = V2::new(o.x + SONAR_REACH_M * ux, o.y + SONAR_REACH_M * uy);
             (lo, hi) = (
                 V2::new(lo.x.min(p.x), lo.y.min(p.y)),
                 V2::new(hi.x.max(p.x), hi.y.max(p.y)),
