@@ -841,7 +841,7 @@ impl Sim {
             V2::new(lo.x - pad, lo.y - pad),
             V2::new(hi.x + pad, hi.y + pad),
         );
-        self.robot_grid.query_box(lo, hi, &mut near);
+        self.robot_grid.query_box_unsorted(lo, hi, &mut near);
         for &j in near.iter().filter(|&&j| j != i) {
             let sh = self.shape_of(j, self.robots[j].pose);
             let (c, r) = sh.bound();
@@ -849,7 +849,7 @@ impl Sim {
                 others.push(sh);
             }
         }
-        self.obstacle_grid.query_box(lo, hi, &mut near);
+        self.obstacle_grid.query_box_unsorted(lo, hi, &mut near);
         near.retain(|&k| {
             let (c, r) = self.obstacle_bounds[k];
             in_cone(o, axis, c, r)

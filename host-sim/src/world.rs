@@ -281,24 +281,34 @@ impl Grid {
 
     /// Forget everything.
     pub fn clear(&mut self) {
+        // Only the cells that hold something: a grid over a large, sparse world has far
+        // more cells than items.
+        for k in 0..self.items.len() {
+            let c = self.items[k].1;
+            if let Some(idx) = self.index(c) {
+                self.cells[idx].clear();
+            }
+        }
         self.items.clear();
         self.max_r = 0.0;
-        for c in &mut self.cells {
-            c.clear();
-        }
+    }
+
+    /// The cell of a point, if the grid covers it.
+    fn index(&self, c: V2) -> Option<usize> {
+        let (gx, gy) = self.key(c.x, c.y);
+        let (ox, oy) = self.origin;
+        let (w, h) = self.size;
+        (gx >= ox && gy >= oy && gx < ox + w && gy < oy + h && !self.cells.is_empty())
+            .then(|| ((gy - oy) * w + (gx - ox)) as usize)
     }
 
     /// Insert item `i` with bounding circle `(c, r)`.
     pub fn insert(&mut self, i: usize, c: V2, r: f64) {
         self.items.push((i, c, r));
         self.max_r = self.max_r.max(r);
-        let (gx, gy) = self.key(c.x, c.y);
-        let (ox, oy) = self.origin;
-        let (w, h) = self.size;
-        if gx >= ox && gy >= oy && gx < ox + w && gy < oy + h && !self.cells.is_empty() {
-            self.cells[((gy - oy) * w + (gx - ox)) as usize].push(i);
-        } else {
-            self.rebuild();
+        match self.index(c) {
+            Some(idx) => self.cells[idx].push(i),
+            None => self.rebuild(),
         }
     }
 
@@ -334,6 +344,13 @@ impl Grid {
 
     /// List (sorted) every item whose bounding circle may touch the box `lo`..`hi`.
     pub fn query_box(&self, lo: V2, hi: V2, out: &mut Vec<usize>) {
+        self.query_box_unsorted(lo, hi, out);
+        out.sort_unstable();
+    }
+
+    /// As [`Self::query_box`], in the grid's own (deterministic) order, for callers whose
+    /// result does not depend on the order (minima, any-hit tests).
+    pub fn query_box_unsorted(&self, lo: V2, hi: V2, out: &mut Vec<usize>) {
         out.clear();
         if self.cells.is_empty() {
             return;
@@ -348,13 +365,32 @@ impl Grid {
                 out.extend_from_slice(&self.cells[((gy - oy) * w + (gx - ox)) as usize]);
             }
         }
-        out.sort_unstable();
     }
 }
 
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn grid_clear_forgets_every_item_and_queries_find_the_new_ones() {
+        let mut g = Grid::new(2.0);
+        for i in 0..50 {
+            g.insert(i, V2::new(i as f64 * 3.0, 1.0), 0.3);
+        }
+        let mut out = Vec::new();
+        g.query(V2::new(30.0, 1.0), 1.0, &mut out);
+        assert_eq!(out, [10]);
+        g.clear();
+        g.query(V2::new(30.0, 1.0), 1.0, &mut out);
+        assert!(out.is_empty());
+        g.insert(7, V2::new(60.0, 1.0), 0.3);
+        g.insert(8, V2::new(-20.0, 4.0), 0.3);
+        g.query(V2::new(30.0, 1.0), 100.0, &mut out);
+        assert_eq!(out, [7, 8]);
+        g.query_box_unsorted(V2::new(59.0, 0.0), V2::new(61.0, 2.0), &mut out);
+        assert_eq!(out, [7]);
+    }
 
     #[test]
     fn rays_and_clearances() {
