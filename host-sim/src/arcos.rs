@@ -503,17 +503,22 @@ impl SimPioneer {
         );
     }
 
-    /// Return the sonar discs due to fire at `now` (one per array every 40 ms).
-    pub fn sonar_due(&mut self, now: Instant) -> Vec<usize> {
-        let mut due = Vec::new();
+    /// Return the sonar discs due to fire at `now` (one per array every 40 ms). After a
+    /// gap of more than eight cycles each disc is listed once: a disc fired twice at one
+    /// pose reads the same, and the later reading replaces the earlier anyway.
+    pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<usize, 16> {
+        let mut due = heapless::Vec::new();
         if self.state != ServerState::Open || !self.sonar_on {
             self.next_fire = now;
             return due;
         }
         while now >= self.next_fire {
-            due.push(self.fire_index % 8);
-            if self.sonar_count > 8 {
-                due.push(8 + self.fire_index % 8);
+            let disc = self.fire_index % 8;
+            if !due.contains(&disc) {
+                let _ = due.push(disc);
+                if self.sonar_count > 8 {
+                    let _ = due.push(8 + disc);
+                }
             }
             self.fire_index = (self.fire_index + 1) % 8;
             self.next_fire = self.next_fire + SONAR_CYCLE;

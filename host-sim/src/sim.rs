@@ -216,9 +216,12 @@ pub struct Sim {
     due: Vec<Instant>,
     /// Bounding circles of the obstacles.
     obstacle_bounds: Vec<(V2, f64)>,
-    /// Reused buffers of the sonar model.
+    /// Each robot's footprint at its current pose, and its bounding circle.
+    shapes: Vec<Shape>,
+    bounds: Vec<(V2, f64)>,
+    /// Reused buffers of the sonar model and the physics.
     scratch: Vec<usize>,
-    scratch_shapes: Vec<Shape>,
+    scratch_robots: Vec<usize>,
 }
 
 /// The sonar's cone: 30° wide, echoes up to 5 m.
@@ -253,6 +256,24 @@ fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
     let (dx, dy) = (a.0.x - b.0.x, a.0.y - b.0.y);
     s.is_finite() && dx * dx + dy * dy > s * s
 }
+
+/// (cos, sin) of −15°, −12.5°, …, +15°: the sonar's rays (every 5°) and the points along
+/// its arc turn the disc's axis by these.
+const ROT: [(f64, f64); 13] = [
+    (0.965_925_826_289_068_3, -0.258_819_045_102_520_76),
+    (0.976_296_007_119_933_4, -0.216_439_613_938_102_9),
+    (0.984_807_753_012_208_1, -0.173_648_177_666_930_35),
+    (0.991_444_861_373_810_4, -0.130_526_192_220_051_6),
+    (0.996_194_698_091_745_5, -0.087_155_742_747_658_17),
+    (0.999_048_221_581_858, -0.043_619_387_365_336),
+    (1.0, 0.0),
+    (0.999_048_221_581_858, 0.043_619_387_365_336),
+    (0.996_194_698_091_745_5, 0.087_155_742_747_658_17),
+    (0.991_444_861_373_810_4, 0.130_526_192_220_051_6),
+    (0.984_807_753_012_208_1, 0.173_648_177_666_930_35),
+    (0.976_296_007_119_933_4, 0.216_439_613_938_102_9),
+    (0.965_925_826_289_068_3, 0.258_819_045_102_520_76),
+];
 
 /// Success tolerance: within 0.10 m of the goal (design.md §2).
 pub const GOAL_TOL_M: f64 = 0.10;
@@ -468,12 +489,18 @@ impl Sim {
             robot_grid: Grid::new(2.0),
             due: Vec::new(),
             obstacle_bounds: Vec::new(),
+            shapes: Vec::new(),
+            bounds: Vec::new(),
             scratch: Vec::new(),
-            scratch_shapes: Vec::new(),
+            scratch_robots: Vec::new(),
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
             sim.obstacle_bounds = sim.obstacles.iter().map(Shape::bound).collect();
+            sim.shapes = (0..sim.robots.len())
+                .map(|i| sim.shape_of(i, sim.robots[i].pose))
+                .collect();
+            sim.bounds = sim.shapes.iter().map(Shape::bound).collect();
             sim.rebuild_robot_grid();
             sim
         })
@@ -569,9 +596,14 @@ impl Sim {
         // 2. Pioneer physics, sonar, SIPs → firmware.
         self.physics(now, dt);
         for i in 0..self.robots.len() {
-            for disc in self.robots[i].pioneer.sonar_due(now) {
-                if let Some(mm) = self.sonar(i, disc) {
-                    self.robots[i].pioneer.record_sonar(disc, mm);
+            let due = self.robots[i].pioneer.sonar_due(now);
+            if !due.is_empty() {
+                let th = self.robots[i].pose.2;
+                let (sin_th, cos_th) = th.sin_cos();
+                for disc in due {
+                    if let Some(mm) = self.sonar(i, disc, V2::new(cos_th, sin_th)) {
+                        self.robots[i].pioneer.record_sonar(disc, mm);
+                    }
                 }
             }
             self.robots[i].pioneer.poll_sip(now);
@@ -689,9 +721,7 @@ impl Sim {
 
     fn rebuild_robot_grid(&mut self) {
         self.robot_grid.clear();
-        for i in 0..self.robots.len() {
-            let p = self.robots[i].pose;
-            let (c, r) = self.shape_of(i, p).bound();
+        for (i, &(c, r)) in self.bounds.iter().enumerate() {
             self.robot_grid.insert(i, c, r + 0.6);
         }
     }
@@ -710,22 +740,29 @@ impl Sim {
                 w_wheels
             };
             let (x, y, th) = self.robots[i].pose;
-            let mid = th + w * dt / 2.0;
-            proposals.push((
+            // Standing still (the common case once arrived): the same pose, the same shape.
+            let next = if v == 0.0 && w == 0.0 {
+                (x, y, crate::arcos::wrap(th))
+            } else {
+                let mid = th + w * dt / 2.0;
                 (
                     x + v * dt * mid.cos(),
                     y + v * dt * mid.sin(),
                     crate::arcos::wrap(th + w * dt),
-                ),
-                v,
-                w_wheels,
-            ));
+                )
+            };
+            let shape = if next == (x, y, th) {
+                self.shapes[i].clone()
+            } else {
+                self.shape_of(i, next)
+            };
+            let bound = shape.bound();
+            proposals.push((next, v, w_wheels, shape, bound));
         }
-        let mut near = Vec::new();
+        let mut near = std::mem::take(&mut self.scratch_robots);
         let mut blocked = vec![false; n];
         for i in 0..n {
-            let shape = self.shape_of(i, proposals[i].0);
-            let (c, r) = shape.bound();
+            let (_, _, _, ref shape, (c, r)) = proposals[i];
             let mut hit = false;
             self.obstacle_grid.query(c, r + 0.1, &mut near);
             for &o in &near {
@@ -738,7 +775,7 @@ impl Sim {
                 ) {
                     continue;
                 }
-                let d = clearance(&shape, &self.obstacles[o]);
+                let d = clearance(shape, &self.obstacles[o]);
                 self.min_obstacle_clearance_m = self.min_obstacle_clearance_m.min(d.max(0.0));
                 if d <= 0.0 {
                     hit = true;
@@ -750,33 +787,32 @@ impl Sim {
                     continue;
                 }
                 // Against the other's proposal and its current pose: neither may overlap.
-                let other_now = self.shape_of(j, self.robots[j].pose);
-                let other_next = self.shape_of(j, proposals[j].0);
-                if j > i {
-                    let mine_now = self.shape_of(i, self.robots[i].pose);
-                    if !apart(
-                        mine_now.bound(),
-                        other_now.bound(),
+                let (other_now, other_now_bound) = (&self.shapes[j], self.bounds[j]);
+                let (_, _, _, ref other_next, other_next_bound) = proposals[j];
+                if j > i
+                    && !apart(
+                        self.bounds[i],
+                        other_now_bound,
                         self.min_robot_clearance_m,
-                    ) {
-                        self.min_robot_clearance_m = self
-                            .min_robot_clearance_m
-                            .min(clearance(&mine_now, &other_now));
-                    }
+                    )
+                {
+                    self.min_robot_clearance_m = self
+                        .min_robot_clearance_m
+                        .min(clearance(&self.shapes[i], other_now));
                 }
-                if apart((c, r), other_now.bound(), 0.0) && apart((c, r), other_next.bound(), 0.0) {
+                if apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0) {
                     continue;
                 }
-                let d = clearance(&shape, &other_now).min(clearance(&shape, &other_next));
+                let d = clearance(shape, other_now).min(clearance(shape, other_next));
                 if d <= 0.0 {
                     hit = true;
                 }
             }
             blocked[i] = hit;
         }
-        for i in 0..n {
+        self.scratch_robots = near;
+        for (i, (next, v, w, shape, bound)) in proposals.into_iter().enumerate() {
             let r = &mut self.robots[i];
-            let ((x, y, th), v, w) = proposals[i];
             if blocked[i] {
                 if !r.in_contact {
                     r.contacts += 1;
@@ -788,49 +824,48 @@ impl Sim {
             } else {
                 r.in_contact = false;
                 r.pioneer.stalled = false;
-                r.path_m += (x - r.pose.0).hypot(y - r.pose.1);
-                r.pose = (x, y, th);
+                r.path_m += (next.0 - r.pose.0).hypot(next.1 - r.pose.1);
+                r.pose = next;
                 r.pioneer.integrate_odometry(v, w, dt);
+                self.shapes[i] = shape;
+                self.bounds[i] = bound;
             }
         }
     }
 
-    /// One sonar reading for robot `i`'s disc, mm (None = the reading was lost).
-    fn sonar(&mut self, i: usize, disc: usize) -> Option<u16> {
-        let noise = self.scenario.noise.clone();
-        if noise.sonar_dropout > 0.0 && self.rng.gen_bool(noise.sonar_dropout.min(1.0)) {
+    /// One sonar reading for robot `i`'s disc, mm (None = the reading was lost); `facing`
+    /// is the unit vector of the robot's heading.
+    fn sonar(&mut self, i: usize, disc: usize, facing: V2) -> Option<u16> {
+        let noise = &self.scenario.noise;
+        let (dropout, specular_deg, sigma_m) = (
+            noise.sonar_dropout,
+            noise.sonar_specular_deg,
+            noise.sonar_sigma_m,
+        );
+        if dropout > 0.0 && self.rng.gen_bool(dropout.min(1.0)) {
             return None;
         }
         let r = &self.robots[i];
         let s = r.model.sonar[disc];
-        let (x, y, th) = r.pose;
+        let (x, y, _) = r.pose;
         let (sx, sy) = (f64::from(s.x_mm) / 1000.0, f64::from(s.y_mm) / 1000.0);
-        let o = V2::new(
-            x + sx * th.cos() - sy * th.sin(),
-            y + sx * th.sin() + sy * th.cos(),
-        );
-        let heading = th + deg(f64::from(s.heading_deg));
+        let (c_th, s_th) = (facing.x, facing.y);
+        let o = V2::new(x + sx * c_th - sy * s_th, y + sx * s_th + sy * c_th);
+        // The disc's axis: the heading turned by the disc's angle.
+        let (s_d, c_d) = deg(f64::from(s.heading_deg)).sin_cos();
+        let axis = V2::new(c_th * c_d - s_th * s_d, s_th * c_d + c_th * s_d);
+        let turned = |c: f64, s: f64| V2::new(axis.x * c - axis.y * s, axis.x * s + axis.y * c);
         // Only what a ray of the cone can reach: within range and inside the 30° cone
         // (a conservative test on bounding circles, so the echoes are exactly those of
         // casting every ray at everything near).
-        let axis = V2::new(heading.cos(), heading.sin());
         let mut near = std::mem::take(&mut self.scratch);
-        let mut others = std::mem::take(&mut self.scratch_shapes);
-        others.clear();
+        let mut others = std::mem::take(&mut self.scratch_robots);
         // The sector's bounding box: the apex and points along the 5 m arc, widened by more
         // than the arc's sagitta between them.
         let (mut lo, mut hi) = (o, o);
-        // (Rotations of the axis by fixed angles: rounding is far inside the padding.)
-        const ARC: [(f64, f64); 5] = [
-            (0.965_925_826_289_068_3, -0.258_819_045_102_520_76),
-            (0.991_444_861_373_810_4, -0.130_526_192_220_051_6),
-            (1.0, 0.0),
-            (0.991_444_861_373_810_4, 0.130_526_192_220_051_6),
-            (0.965_925_826_289_068_3, 0.258_819_045_102_520_76),
-        ];
-        for (c, s) in ARC {
-            let (ux, uy) = (axis.x * c - axis.y * s, axis.x * s + axis.y * c);
-            let p = V2::new(o.x + SONAR_REACH_M * ux, o.y + SONAR_REACH_M * uy);
+        for (c, s) in [ROT[0], ROT[3], ROT[6], ROT[9], ROT[12]] {
+            let u = turned(c, s);
+            let p = V2::new(o.x + SONAR_REACH_M * u.x, o.y + SONAR_REACH_M * u.y);
             (lo, hi) = (
                 V2::new(lo.x.min(p.x), lo.y.min(p.y)),
                 V2::new(hi.x.max(p.x), hi.y.max(p.y)),
@@ -841,50 +876,47 @@ impl Sim {
             V2::new(lo.x - pad, lo.y - pad),
             V2::new(hi.x + pad, hi.y + pad),
         );
-        self.robot_grid.query_box_unsorted(lo, hi, &mut near);
-        for &j in near.iter().filter(|&&j| j != i) {
-            let sh = self.shape_of(j, self.robots[j].pose);
-            let (c, r) = sh.bound();
-            if in_cone(o, axis, c, r) {
-                others.push(sh);
-            }
-        }
+        self.robot_grid.query_box_unsorted(lo, hi, &mut others);
+        others.retain(|&j| {
+            let (c, r) = self.bounds[j];
+            j != i && in_cone(o, axis, c, r)
+        });
         self.obstacle_grid.query_box_unsorted(lo, hi, &mut near);
         near.retain(|&k| {
             let (c, r) = self.obstacle_bounds[k];
             in_cone(o, axis, c, r)
         });
         let mut best = f64::INFINITY;
-        // Seven rays across the 30° cone; the nearest echo wins.
-        for k in -3..=3 {
-            let a = heading + deg(5.0 * f64::from(k));
-            let d = V2::new(a.cos(), a.sin());
-            let shapes = near
-                .iter()
-                .map(|&o| &self.obstacles[o])
-                .chain(others.iter());
-            for sh in shapes {
-                if let Some(t) = sh.ray(o, d) {
-                    if noise.sonar_specular_deg > 0.0 {
-                        let p = V2::new(o.x + d.x * t, o.y + d.y * t);
-                        if sh.incidence(p, d) > deg(noise.sonar_specular_deg) {
-                            continue;
+        if !near.is_empty() || !others.is_empty() {
+            // Seven rays across the 30° cone, 5° apart; the nearest echo wins.
+            for &(c, s) in ROT.iter().step_by(2) {
+                let d = turned(c, s);
+                let shapes = near
+                    .iter()
+                    .map(|&o| &self.obstacles[o])
+                    .chain(others.iter().map(|&j| &self.shapes[j]));
+                for sh in shapes {
+                    if let Some(t) = sh.ray(o, d) {
+                        if specular_deg > 0.0 {
+                            let p = V2::new(o.x + d.x * t, o.y + d.y * t);
+                            if sh.incidence(p, d) > deg(specular_deg) {
+                                continue;
+                            }
                         }
+                        best = best.min(t);
                     }
-                    best = best.min(t);
                 }
             }
         }
         self.scratch = near;
-        self.scratch_shapes = others;
+        self.scratch_robots = others;
         if !best.is_finite() || best > SONAR_REACH_M {
             return Some(5000);
         }
-        if noise.sonar_sigma_m > 0.0 {
+        if sigma_m > 0.0 {
             // Box–Muller.
             let (u1, u2): (f64, f64) = (self.rng.gen_range(1e-12..1.0), self.rng.r#gen());
-            best +=
-                noise.sonar_sigma_m * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            best += sigma_m * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
         }
         Some((best.clamp(0.1, SONAR_REACH_M) * 1000.0).round() as u16)
     }
