@@ -1,5 +1,6 @@
 //! Simulation speed: case 3 to the end, and circle swaps of 10, 100 and 1000 robots for a
-//! fixed stretch of simulated time. Prints the real-time factor and the wall-clock cost
+//! fixed stretch of simulated time (the firmware in Q16.16, as scenarios default to, and
+//! for 1000 robots also in f32). Prints the real-time factor and the wall-clock cost
 //! per robot-tick (one robot, one 10 ms step: firmware, controller, sonar, physics).
 //! `cargo bench -p host-sim --bench sim_speed`
 #![allow(missing_docs)]
@@ -27,7 +28,7 @@ fn measure(label: &str, scenario: Scenario, sim_s: Option<f64>) {
     let robot_ticks = n as f64 * sim.now_ms as f64 / STEP_MS as f64;
     let r = Report::of(&sim, w);
     println!(
-        "{label:<28} robots {n:>5}  simulated {sim_t:>6.1} s  wall {w:>7.3} s  {:>8.0}x real time  {:>7.2} µs per robot-tick  collisions {}  {}",
+        "{label:<30} robots {n:>5}  simulated {sim_t:>6.1} s  wall {w:>7.3} s  {:>8.0}x real time  {:>7.2} µs per robot-tick  collisions {}  {}",
         sim_t / w,
         w * 1e6 / robot_ticks,
         r.collisions,
@@ -40,30 +41,60 @@ fn measure(label: &str, scenario: Scenario, sim_s: Option<f64>) {
 }
 
 fn main() {
-    // `cargo bench` passes --bench; nothing else to parse.
-    measure("case3 (to the end)", Scenario::load("case3").unwrap(), None);
-    let ideal = |r: f64| 2.0 * r / 0.4;
-    let s10 = circle_swap(10, 3.0, 120.0);
-    let mut sim = Sim::new(s10.clone(), 1).unwrap();
-    sim.run(|_| {});
-    let rep = Report::of(&sim, 1.0);
-    println!(
-        "circle10 full run: success {}, collisions {}, makespan {:?} s = {:.2} x the straight-line ideal {:.1} s",
-        rep.success,
-        rep.collisions,
-        rep.makespan_s,
-        rep.makespan_s.unwrap_or(f64::NAN) / ideal(3.0),
-        ideal(3.0)
+    // `cargo bench` passes --bench; any other argument picks the cases whose label holds it
+    // (`cargo bench -p host-sim --bench sim_speed -- 1000`), for profiling one of them.
+    let filter: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let wanted = |label: &str| filter.is_empty() || filter.iter().any(|f| label.contains(f));
+    let measure = |label: &str, scenario: fn() -> Scenario, sim_s: Option<f64>| {
+        if wanted(label) {
+            measure(label, scenario(), sim_s);
+        }
+    };
+    measure(
+        "case3 (to the end)",
+        || Scenario::load("case3").unwrap(),
+        None,
     );
-    measure("circle swap, 10 robots", s10, Some(30.0));
+    let ideal = |r: f64| 2.0 * r / 0.4;
+    if wanted("circle10 full run") {
+        let mut sim = Sim::new(circle_swap(10, 3.0, 120.0), 1).unwrap();
+        sim.run(|_| {});
+        let rep = Report::of(&sim, 1.0);
+        println!(
+            "circle10 full run: success {}, collisions {}, makespan {:?} s = {:.2} x the straight-line ideal {:.1} s",
+            rep.success,
+            rep.collisions,
+            rep.makespan_s,
+            rep.makespan_s.unwrap_or(f64::NAN) / ideal(3.0),
+            ideal(3.0)
+        );
+    }
+    measure(
+        "circle swap, 10 robots",
+        || circle_swap(10, 3.0, 120.0),
+        Some(30.0),
+    );
     measure(
         "circle swap, 100 robots",
-        circle_swap(100, 20.0, 300.0),
+        || circle_swap(100, 20.0, 300.0),
         Some(20.0),
     );
     measure(
         "circle swap, 1000 robots",
-        circle_swap(1000, 191.0, 1000.0),
+        || circle_swap(1000, 191.0, 1000.0),
+        Some(10.0),
+    );
+    // The same with the f32 firmware (the Cortex-M4F build's number type).
+    measure(
+        "circle swap, 1000, f32 firmware",
+        || {
+            let mut s = circle_swap(1000, 191.0, 1000.0);
+            s.controller.fixed_point = false;
+            s
+        },
         Some(10.0),
     );
 }

@@ -212,6 +212,8 @@ pub struct Sim {
     /// Serial bytes corrupted or dropped.
     pub serial_faults: u64,
     robot_grid: Grid,
+    /// Who is near whom, remade only when someone has moved far enough.
+    neighbours: Neighbours,
     /// Per robot: do not poll its node before this.
     due: Vec<Instant>,
     /// Bounding circles of the obstacles.
@@ -255,6 +257,39 @@ fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
     let s = m.max(0.0) + a.1 + b.1 + 1e-9;
     let (dx, dy) = (a.0.x - b.0.x, a.0.y - b.0.y);
     s.is_finite() && dx * dx + dy * dy > s * s
+}
+
+/// Robot pairs whose bounding circles are less than this apart are always measured for the
+/// report's smallest clearance (farther pairs cannot be in contact before they are).
+const CLEARANCE_REACH_M: f64 = 1.2;
+
+/// The neighbour lists' skin: they hold every pair that could come within reach before a
+/// robot moves half of this from where the lists were made.
+const NEIGHBOUR_SKIN_M: f64 = 0.5;
+
+/// For each robot, the robots that may be near enough to touch it or to be measured
+/// (`contact`), to be seen by its sonar (`sonar`), and to hear its radio (`radio`, with a
+/// range), in ascending order; remade when someone has moved far enough.
+#[derive(Debug, Default)]
+struct Neighbours {
+    made_at: Vec<V2>,
+    contact: Vec<Vec<u32>>,
+    sonar: Vec<Vec<u32>>,
+    radio: Vec<Vec<u32>>,
+}
+
+/// Is the vector `(dx, dy)` at most `range` long? The same answer as
+/// `dx.hypot(dy) <= range`, with `hypot` only where rounding could tell.
+fn within((dx, dy): (f64, f64), range: f64) -> bool {
+    let d2 = dx * dx + dy * dy;
+    let (lo, hi) = (range * (1.0 - 1e-9), range * (1.0 + 1e-9));
+    if d2 < lo * lo {
+        true
+    } else if d2 > hi * hi {
+        false
+    } else {
+        dx.hypot(dy) <= range
+    }
 }
 
 /// (cos, sin) of −15°, −12.5°, …, +15°: the sonar's rays (every 5°) and the points along
@@ -487,6 +522,7 @@ impl Sim {
             radio_delivered: 0,
             serial_faults: 0,
             robot_grid: Grid::new(2.0),
+            neighbours: Neighbours::default(),
             due: Vec::new(),
             obstacle_bounds: Vec::new(),
             shapes: Vec::new(),
@@ -501,7 +537,6 @@ impl Sim {
                 .map(|i| sim.shape_of(i, sim.robots[i].pose))
                 .collect();
             sim.bounds = sim.shapes.iter().map(Shape::bound).collect();
-            sim.rebuild_robot_grid();
             sim
         })
     }
@@ -577,6 +612,8 @@ impl Sim {
         let now = Instant::from_millis(self.now_ms);
         let dt = STEP_MS as f64 / 1000.0;
         let mut buf = [0u8; 512];
+        // The neighbour lists hold for this whole step (it moves no one more than their margin).
+        self.update_neighbours();
         // 1. Firmware → Pioneer, firmware → radio.
         for i in 0..self.robots.len() {
             // A node is polled only when its own deadline says so (or it was just fed).
@@ -671,21 +708,24 @@ impl Sim {
         self.radio_sent += 1;
         let cfg = self.scenario.radio.clone();
         let p = self.robots[from].pose;
-        // With a range, only robots the grid puts near enough are candidates.
-        let candidates: Vec<usize> = if cfg.range_m > 0.0 {
-            let mut near = Vec::new();
-            self.robot_grid
-                .query(V2::new(p.0, p.1), cfg.range_m, &mut near);
-            near
-        } else {
-            (0..self.robots.len()).collect()
-        };
-        for to in candidates {
+        // With a range, only robots on the neighbour list can be near enough.
+        let n = self.robots.len();
+        for k in 0.. {
+            let to = if cfg.range_m > 0.0 {
+                match self.neighbours.radio[from].get(k) {
+                    Some(&j) => j as usize,
+                    None => break,
+                }
+            } else if k < n {
+                k
+            } else {
+                break;
+            };
             if to == from {
                 continue;
             }
             let q = self.robots[to].pose;
-            if cfg.range_m > 0.0 && (p.0 - q.0).hypot(p.1 - q.1) > cfg.range_m {
+            if cfg.range_m > 0.0 && !within((p.0 - q.0, p.1 - q.1), cfg.range_m) {
                 continue;
             }
             if cfg.loss > 0.0 && self.rng.gen_bool(cfg.loss.min(1.0)) {
@@ -719,16 +759,70 @@ impl Sim {
         footprint(self.robots[i].model, pose.0, pose.1, pose.2)
     }
 
-    fn rebuild_robot_grid(&mut self) {
-        self.robot_grid.clear();
-        for (i, &(c, r)) in self.bounds.iter().enumerate() {
-            self.robot_grid.insert(i, c, r + 0.6);
+    /// Remake the neighbour lists if someone has moved more than half the skin since they
+    /// were made (then no pair can have closed by more than the skin).
+    fn update_neighbours(&mut self) {
+        let half = NEIGHBOUR_SKIN_M / 2.0;
+        let nb = &self.neighbours;
+        let fresh = nb.made_at.len() == self.bounds.len()
+            && nb.made_at.iter().zip(&self.bounds).all(|(a, (b, _))| {
+                let (dx, dy) = (a.x - b.x, a.y - b.y);
+                dx * dx + dy * dy <= half * half
+            });
+        if fresh {
+            return;
         }
+        let n = self.bounds.len();
+        let max_r = self.bounds.iter().map(|b| b.1).fold(0.0, f64::max);
+        // The farthest a sensor sits from its robot's centre.
+        let sonar_arm = self
+            .robots
+            .iter()
+            .flat_map(|r| r.model.sonar.iter())
+            .map(|s| f64::from(s.x_mm).hypot(f64::from(s.y_mm)) / 1000.0)
+            .fold(0.0, f64::max);
+        let radio = self.scenario.radio.range_m.max(0.0);
+        let skin = NEIGHBOUR_SKIN_M + 0.1;
+        // Centre-to-centre reaches, each with the skin and a step's motion added.
+        let contact = 2.0 * max_r + CLEARANCE_REACH_M + skin;
+        let sonar = sonar_arm + SONAR_REACH_M + max_r + skin;
+        let radio_reach = radio + skin;
+        let widest = contact.max(sonar).max(radio_reach);
+        for (i, &(c, r)) in self.bounds.iter().enumerate() {
+            self.robot_grid.place(i, c, r);
+        }
+        let nb = &mut self.neighbours;
+        nb.made_at = self.bounds.iter().map(|b| b.0).collect();
+        for lists in [&mut nb.contact, &mut nb.sonar, &mut nb.radio] {
+            lists.resize_with(n, Vec::new);
+            lists.iter_mut().for_each(Vec::clear);
+        }
+        let mut near = std::mem::take(&mut self.scratch);
+        for i in 0..n {
+            let c = self.bounds[i].0;
+            self.robot_grid.query(c, widest, &mut near);
+            for &j in &near {
+                if j == i {
+                    continue;
+                }
+                let d = self.bounds[j].0;
+                let d2 = (c.x - d.x).powi(2) + (c.y - d.y).powi(2);
+                if d2 <= contact * contact {
+                    nb.contact[i].push(j as u32);
+                }
+                if d2 <= sonar * sonar {
+                    nb.sonar[i].push(j as u32);
+                }
+                if radio > 0.0 && d2 <= radio_reach * radio_reach {
+                    nb.radio[i].push(j as u32);
+                }
+            }
+        }
+        self.scratch = near;
     }
 
     fn physics(&mut self, now: Instant, dt: f64) {
         let n = self.robots.len();
-        self.rebuild_robot_grid();
         let mut proposals = Vec::with_capacity(n);
         let slip = self.scenario.noise.skid_slip;
         for i in 0..n {
@@ -781,21 +875,12 @@ impl Sim {
                     hit = true;
                 }
             }
-            self.robot_grid.query(c, r + 0.6, &mut near);
-            for &j in &near {
-                if j == i {
-                    continue;
-                }
+            for &j in &self.neighbours.contact[i] {
+                let j = j as usize;
                 // Against the other's proposal and its current pose: neither may overlap.
                 let (other_now, other_now_bound) = (&self.shapes[j], self.bounds[j]);
                 let (_, _, _, ref other_next, other_next_bound) = proposals[j];
-                if j > i
-                    && !apart(
-                        self.bounds[i],
-                        other_now_bound,
-                        self.min_robot_clearance_m,
-                    )
-                {
+                if j > i && !apart(self.bounds[i], other_now_bound, self.min_robot_clearance_m) {
                     self.min_robot_clearance_m = self
                         .min_robot_clearance_m
                         .min(clearance(&self.shapes[i], other_now));
@@ -876,11 +961,16 @@ impl Sim {
             V2::new(lo.x - pad, lo.y - pad),
             V2::new(hi.x + pad, hi.y + pad),
         );
-        self.robot_grid.query_box_unsorted(lo, hi, &mut others);
-        others.retain(|&j| {
-            let (c, r) = self.bounds[j];
-            j != i && in_cone(o, axis, c, r)
-        });
+        others.clear();
+        others.extend(
+            self.neighbours.sonar[i]
+                .iter()
+                .map(|&j| j as usize)
+                .filter(|&j| {
+                    let (c, r) = self.bounds[j];
+                    in_cone(o, axis, c, r)
+                }),
+        );
         self.obstacle_grid.query_box_unsorted(lo, hi, &mut near);
         near.retain(|&k| {
             let (c, r) = self.obstacle_bounds[k];

@@ -250,46 +250,51 @@ pub fn footprint(model: &firmware::model::RobotModel, x: f64, y: f64, th: f64) -
     }
 }
 
-/// A uniform grid over bounding circles, rebuilt each step: neighbour queries cost about
-/// the number of nearby things, not all pairs. Each item sits in the cell of its centre;
-/// queries widen by the largest radius inserted, so nothing is listed twice.
+/// A uniform grid over bounding circles: neighbour queries cost about the number of
+/// nearby things, not all pairs. Each item sits in the cell of its centre; queries widen
+/// by the largest radius placed, so nothing is listed twice. Items are moved with
+/// [`Grid::place`], which touches the cells only when an item crosses into another one
+/// (robots move about a centimetre per step, cells are metres).
 #[derive(Debug, Clone, Default)]
 pub struct Grid {
-    cell_m: f64,
+    inv_cell: f64,
     origin: (i32, i32),
     size: (i32, i32),
     cells: Vec<Vec<usize>>,
-    items: Vec<(usize, V2, f64)>,
+    /// Per item id: its centre, and its cell if the grid covers it.
+    items: Vec<Option<(V2, Option<usize>)>>,
     max_r: f64,
+}
+
+/// `floor(q)` as `i32` for the grid's range, without a call to `floor`.
+#[inline]
+fn floor_i32(q: f64) -> i32 {
+    let t = q as i32;
+    if f64::from(t) > q { t - 1 } else { t }
 }
 
 impl Grid {
     /// A grid of `cell_m` cells.
     pub fn new(cell_m: f64) -> Self {
         Grid {
-            cell_m,
+            inv_cell: 1.0 / cell_m,
             ..Grid::default()
         }
     }
 
     fn key(&self, x: f64, y: f64) -> (i32, i32) {
-        (
-            (x / self.cell_m).floor() as i32,
-            (y / self.cell_m).floor() as i32,
-        )
+        (floor_i32(x * self.inv_cell), floor_i32(y * self.inv_cell))
     }
 
     /// Forget everything.
     pub fn clear(&mut self) {
         // Only the cells that hold something: a grid over a large, sparse world has far
         // more cells than items.
-        for k in 0..self.items.len() {
-            let c = self.items[k].1;
-            if let Some(idx) = self.index(c) {
+        for (_, cell) in self.items.drain(..).flatten() {
+            if let Some(idx) = cell {
                 self.cells[idx].clear();
             }
         }
-        self.items.clear();
         self.max_r = 0.0;
     }
 
@@ -302,38 +307,61 @@ impl Grid {
             .then(|| ((gy - oy) * w + (gx - ox)) as usize)
     }
 
-    /// Insert item `i` with bounding circle `(c, r)`.
+    /// Insert item `i` with bounding circle `(c, r)`; the same as [`Grid::place`].
     pub fn insert(&mut self, i: usize, c: V2, r: f64) {
-        self.items.push((i, c, r));
+        self.place(i, c, r);
+    }
+
+    /// Put item `i` (new or placed before) at bounding circle `(c, r)`.
+    pub fn place(&mut self, i: usize, c: V2, r: f64) {
         self.max_r = self.max_r.max(r);
-        match self.index(c) {
-            Some(idx) => self.cells[idx].push(i),
+        if self.items.len() <= i {
+            self.items.resize(i + 1, None);
+        }
+        let idx = self.index(c);
+        let old = self.items[i].and_then(|(_, cell)| cell);
+        self.items[i] = Some((c, idx));
+        if idx.is_some() && idx == old {
+            return;
+        }
+        if let Some(o) = old {
+            let cell = &mut self.cells[o];
+            if let Some(k) = cell.iter().position(|&x| x == i) {
+                cell.swap_remove(k);
+            }
+        }
+        match idx {
+            Some(n) => self.cells[n].push(i),
             None => self.rebuild(),
         }
     }
 
     /// Re-lay the cells over the bounding box of all items.
     fn rebuild(&mut self) {
-        let keys: Vec<(i32, i32)> = self
+        let keys: Vec<(usize, (i32, i32))> = self
             .items
             .iter()
-            .map(|(_, c, _)| self.key(c.x, c.y))
+            .enumerate()
+            .filter_map(|(i, it)| it.map(|(c, _)| (i, self.key(c.x, c.y))))
             .collect();
-        let (x0, x1) = keys
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), k| (a.min(k.0), b.max(k.0)));
-        let (y0, y1) = keys
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), k| (a.min(k.1), b.max(k.1)));
+        let (x0, x1) = keys.iter().fold((i32::MAX, i32::MIN), |(a, b), (_, k)| {
+            (a.min(k.0), b.max(k.0))
+        });
+        let (y0, y1) = keys.iter().fold((i32::MAX, i32::MIN), |(a, b), (_, k)| {
+            (a.min(k.1), b.max(k.1))
+        });
         // Some slack so a moving fleet does not re-lay every step.
         self.origin = (x0 - 4, y0 - 4);
         self.size = (x1 - x0 + 9, y1 - y0 + 9);
         let n = (self.size.0 * self.size.1) as usize;
         self.cells.iter_mut().for_each(Vec::clear);
         self.cells.resize_with(n, Vec::new);
-        for (k, &(i, _, _)) in keys.iter().zip(&self.items) {
+        for (i, k) in keys {
             let idx = ((k.1 - self.origin.1) * self.size.0 + (k.0 - self.origin.0)) as usize;
             self.cells[idx].push(i);
+            if let Some((_, cell)) = &mut self.items[i] {
+                *cell = Some(idx);
+            }
         }
     }
 
@@ -361,8 +389,14 @@ impl Grid {
         let (x0, y0) = self.key(lo.x - r, lo.y - r);
         let (x1, y1) = self.key(hi.x + r, hi.y + r);
         for gy in y0.max(oy)..=y1.min(oy + h - 1) {
+            let row = ((gy - oy) * w - ox) as isize;
             for gx in x0.max(ox)..=x1.min(ox + w - 1) {
-                out.extend_from_slice(&self.cells[((gy - oy) * w + (gx - ox)) as usize]);
+                // Cells hold a few items: a loop beats a memcpy call per cell.
+                if let Some(cell) = self.cells.get((row + gx as isize) as usize) {
+                    for &i in cell {
+                        out.push(i);
+                    }
+                }
             }
         }
     }
