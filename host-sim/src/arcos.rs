@@ -217,6 +217,18 @@ impl SimPioneer {
         std::mem::take(&mut self.out)
     }
 
+    /// Are there bytes to send to the client?
+    pub fn has_output(&self) -> bool {
+        !self.out.is_empty()
+    }
+
+    /// Take the bytes to send to the client into `buf` (cleared first), keeping `buf`'s
+    /// old allocation for the next ones.
+    pub fn swap_output(&mut self, buf: &mut Vec<u8>) {
+        buf.clear();
+        std::mem::swap(&mut self.out, buf);
+    }
+
     fn emit(&mut self, pkt: ServerPacket<'_>) {
         let mut buf = [0u8; 256];
         if let Ok(n) = pkt.emit(&mut buf) {
@@ -508,6 +520,9 @@ impl SimPioneer {
     /// pose reads the same, and the later reading replaces the earlier anyway.
     pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<usize, 16> {
         let mut due = heapless::Vec::new();
+        if now < self.next_fire && self.state == ServerState::Open && self.sonar_on {
+            return due;
+        }
         if self.state != ServerState::Open || !self.sonar_on {
             self.next_fire = now;
             return due;
@@ -602,7 +617,8 @@ fn ramp(cur: f64, target: f64, acc: f64, dec: f64, dt: f64) -> f64 {
 /// Wrap an angle to (−π, π].
 pub fn wrap(a: f64) -> f64 {
     let t = std::f64::consts::TAU;
-    let mut a = a % t;
+    // `a % t` is `a` itself inside (−t, t): skip the division there.
+    let mut a = if a.abs() < t { a } else { a % t };
     if a > std::f64::consts::PI {
         a -= t;
     } else if a <= -std::f64::consts::PI {

@@ -165,6 +165,15 @@ impl SimRobot {
         }
     }
 
+    /// Surely farther than the tolerance from the goal (a test without the square root
+    /// that gives the same answer as `goal_error_m() > GOAL_TOL_M` wherever it says yes).
+    fn far_from_goal(&self) -> bool {
+        let p = self.judged_point();
+        let (dx, dy) = (p[0] - self.goal[0], p[1] - self.goal[1]);
+        let margin = GOAL_TOL_M * (1.0 + 1e-9);
+        dx * dx + dy * dy > margin * margin
+    }
+
     /// Distance from the goal.
     pub fn goal_error_m(&self) -> f64 {
         let p = self.judged_point();
@@ -175,8 +184,6 @@ impl SimRobot {
 /// A frame in flight.
 #[derive(Debug, Clone)]
 struct Flight {
-    at_ms: u64,
-    seq: u64,
     to: usize,
     /// Shared by every copy of one broadcast.
     frame: std::rc::Rc<[u8]>,
@@ -193,8 +200,8 @@ pub struct Sim {
     obstacles: Vec<Shape>,
     obstacle_grid: Grid,
     rng: ChaCha8Rng,
-    air: Vec<Flight>,
-    air_seq: u64,
+    /// Frames in flight by delivery time (ms), each list in send order.
+    air: std::collections::BTreeMap<u64, Vec<Flight>>,
     /// Simulated time, ms.
     pub now_ms: u64,
     /// Contacts (rising edges, robot–robot and robot–obstacle).
@@ -224,6 +231,7 @@ pub struct Sim {
     /// Reused buffers of the sonar model and the physics.
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
+    serial_out: Vec<u8>,
 }
 
 /// The sonar's cone: 30° wide, echoes up to 5 m.
@@ -511,8 +519,7 @@ impl Sim {
             obstacles,
             obstacle_grid,
             rng,
-            air: Vec::new(),
-            air_seq: 0,
+            air: std::collections::BTreeMap::new(),
             now_ms: 0,
             collisions: 0,
             min_robot_clearance_m: f64::INFINITY,
@@ -529,6 +536,7 @@ impl Sim {
             bounds: Vec::new(),
             scratch: Vec::new(),
             scratch_robots: Vec::new(),
+            serial_out: Vec::new(),
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
@@ -555,13 +563,13 @@ impl Sim {
     }
 
     /// Pass serial bytes through the noise model.
-    fn serial(&mut self, bytes: &[u8]) -> Vec<u8> {
+    fn serial<'a>(&mut self, bytes: &'a [u8]) -> std::borrow::Cow<'a, [u8]> {
         let (pc, pd) = (
             self.scenario.noise.serial_corrupt,
             self.scenario.noise.serial_drop,
         );
         if pc == 0.0 && pd == 0.0 {
-            return bytes.to_vec();
+            return std::borrow::Cow::Borrowed(bytes);
         }
         let mut out = Vec::with_capacity(bytes.len());
         for &b in bytes {
@@ -576,7 +584,7 @@ impl Sim {
                 out.push(b);
             }
         }
-        out
+        std::borrow::Cow::Owned(out)
     }
 
     /// Is every robot done (arrived, within tolerance)?
@@ -644,19 +652,22 @@ impl Sim {
                 }
             }
             self.robots[i].pioneer.poll_sip(now);
-            let out = self.robots[i].pioneer.take_output();
-            if !out.is_empty() {
+            if self.robots[i].pioneer.has_output() {
+                let mut out = std::mem::take(&mut self.serial_out);
+                self.robots[i].pioneer.swap_output(&mut out);
                 let bytes = self.serial(&out);
                 self.robots[i].brain.handle_aria(now, &bytes);
+                drop(bytes);
+                self.serial_out = out;
                 self.due[i] = Instant::ZERO;
             }
         }
         // 3. Radio deliveries due now, in (time, send order).
-        if !self.air.is_empty() {
-            self.air.sort_by_key(|f| (f.at_ms, f.seq));
-            let due = self.air.partition_point(|f| f.at_ms <= self.now_ms);
-            let delivered: Vec<Flight> = self.air.drain(..due).collect();
-            for f in delivered {
+        while let Some(entry) = self.air.first_entry() {
+            if *entry.key() > self.now_ms {
+                break;
+            }
+            for f in entry.remove() {
                 self.radio_delivered += 1;
                 self.robots[f.to].brain.handle_radio(now, &f.frame);
                 self.due[f.to] = Instant::ZERO;
@@ -681,8 +692,9 @@ impl Sim {
         self.now_ms += STEP_MS;
         let t_s = self.now_ms as f64 / 1000.0;
         for r in &mut self.robots {
-            let d = r.goal_error_m();
-            if d <= GOAL_TOL_M {
+            if r.far_from_goal() {
+                r.reached_at = None;
+            } else if r.goal_error_m() <= GOAL_TOL_M {
                 r.reached_at.get_or_insert(t_s);
             } else {
                 r.reached_at = None;
@@ -744,10 +756,7 @@ impl Sim {
                 };
                 let at_ms = self.now_ms
                     + ((cfg.latency_ms + jitter) / STEP_MS as f64).ceil().max(1.0) as u64 * STEP_MS;
-                self.air_seq += 1;
-                self.air.push(Flight {
-                    at_ms,
-                    seq: self.air_seq,
+                self.air.entry(at_ms).or_default().push(Flight {
                     to,
                     frame: frame.clone(),
                 });
