@@ -151,6 +151,8 @@ pub struct SimRobot {
     /// Contacts this robot was in.
     pub contacts: u32,
     in_contact: bool,
+    /// (sin, cos) of each sonar disc's heading on the robot.
+    disc_turns: Vec<(f64, f64)>,
     /// Hand mode: the hand distance L; the goal is then the hand point's.
     pub hand_m: Option<f64>,
 }
@@ -254,6 +256,11 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
         return true;
     }
     let along = vx * axis.x + vy * axis.y;
+    // Behind the apex by more than the radius: every point of the disc is more than 90°
+    // off the axis, far outside the cone.
+    if along < -r {
+        return false;
+    }
     let (sin_h, cos_h) = SONAR_HALF_CONE_RAD.sin_cos();
     along >= cos_h * (d2 - r * r).sqrt() - sin_h * r - 1e-9 * (1.0 + d2.sqrt())
 }
@@ -477,6 +484,11 @@ impl Sim {
                 reached_at: None,
                 contacts: 0,
                 in_contact: false,
+                disc_turns: model
+                    .sonar
+                    .iter()
+                    .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
+                    .collect(),
                 hand_m: scenario
                     .formation
                     .as_ref()
@@ -946,7 +958,7 @@ impl Sim {
         let (c_th, s_th) = (facing.x, facing.y);
         let o = V2::new(x + sx * c_th - sy * s_th, y + sx * s_th + sy * c_th);
         // The disc's axis: the heading turned by the disc's angle.
-        let (s_d, c_d) = deg(f64::from(s.heading_deg)).sin_cos();
+        let (s_d, c_d) = r.disc_turns[disc];
         let axis = V2::new(c_th * c_d - s_th * s_d, s_th * c_d + c_th * s_d);
         let turned = |c: f64, s: f64| V2::new(axis.x * c - axis.y * s, axis.x * s + axis.y * c);
         // Only what a ray of the cone can reach: within range and inside the 30° cone
