@@ -186,7 +186,8 @@ impl SimRobot {
 /// A frame in flight.
 #[derive(Debug, Clone)]
 struct Flight {
-    to: usize,
+    /// The receivers, in the order the copies were sent.
+    to: Vec<u32>,
     /// Shared by every copy of one broadcast.
     frame: std::rc::Rc<[u8]>,
 }
@@ -220,7 +221,6 @@ pub struct Sim {
     pub radio_delivered: u64,
     /// Serial bytes corrupted or dropped.
     pub serial_faults: u64,
-    robot_grid: Grid,
     /// Who is near whom, remade only when someone has moved far enough.
     neighbours: Neighbours,
     /// Per robot: do not poll its node before this.
@@ -234,6 +234,7 @@ pub struct Sim {
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
+    scratch_copies: Vec<(u64, u32)>,
 }
 
 /// The sonar's cone: 30° wide, echoes up to 5 m.
@@ -291,6 +292,8 @@ struct Neighbours {
     contact: Vec<Vec<u32>>,
     sonar: Vec<Vec<u32>>,
     radio: Vec<Vec<u32>>,
+    grid: Grid,
+    grid_cell_m: f64,
 }
 
 /// Is the vector `(dx, dy)` at most `range` long? The same answer as
@@ -540,7 +543,6 @@ impl Sim {
             radio_sent: 0,
             radio_delivered: 0,
             serial_faults: 0,
-            robot_grid: Grid::new(2.0),
             neighbours: Neighbours::default(),
             due: Vec::new(),
             obstacle_bounds: Vec::new(),
@@ -549,6 +551,7 @@ impl Sim {
             scratch: Vec::new(),
             scratch_robots: Vec::new(),
             serial_out: Vec::new(),
+            scratch_copies: Vec::new(),
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
@@ -680,9 +683,12 @@ impl Sim {
                 break;
             }
             for f in entry.remove() {
-                self.radio_delivered += 1;
-                self.robots[f.to].brain.handle_radio(now, &f.frame);
-                self.due[f.to] = Instant::ZERO;
+                for to in f.to {
+                    let to = to as usize;
+                    self.radio_delivered += 1;
+                    self.robots[to].brain.handle_radio(now, &f.frame);
+                    self.due[to] = Instant::ZERO;
+                }
             }
         }
         // 4. Book-keeping.
@@ -730,12 +736,24 @@ impl Sim {
     fn broadcast(&mut self, from: usize, frame: &[u8]) {
         let frame: std::rc::Rc<[u8]> = frame.into();
         self.radio_sent += 1;
-        let cfg = self.scenario.radio.clone();
+        let cfg = &self.scenario.radio;
+        let (range_m, loss, duplicate, jitter_ms, latency_ms) = (
+            cfg.range_m,
+            cfg.loss,
+            cfg.duplicate,
+            cfg.jitter_ms,
+            cfg.latency_ms,
+        );
+        let arrival = |now_ms: u64, jitter: f64| {
+            now_ms + ((latency_ms + jitter) / STEP_MS as f64).ceil().max(1.0) as u64 * STEP_MS
+        };
+        let steady_at_ms = arrival(self.now_ms, 0.0);
         let p = self.robots[from].pose;
+        let mut copies_out = std::mem::take(&mut self.scratch_copies);
         // With a range, only robots on the neighbour list can be near enough.
         let n = self.robots.len();
         for k in 0.. {
-            let to = if cfg.range_m > 0.0 {
+            let to = if range_m > 0.0 {
                 match self.neighbours.radio[from].get(k) {
                     Some(&j) => j as usize,
                     None => break,
@@ -749,31 +767,43 @@ impl Sim {
                 continue;
             }
             let q = self.robots[to].pose;
-            if cfg.range_m > 0.0 && !within((p.0 - q.0, p.1 - q.1), cfg.range_m) {
+            if range_m > 0.0 && !within((p.0 - q.0, p.1 - q.1), range_m) {
                 continue;
             }
-            if cfg.loss > 0.0 && self.rng.gen_bool(cfg.loss.min(1.0)) {
+            if loss > 0.0 && self.rng.gen_bool(loss.min(1.0)) {
                 continue;
             }
-            let copies = if cfg.duplicate > 0.0 && self.rng.gen_bool(cfg.duplicate.min(1.0)) {
+            let copies = if duplicate > 0.0 && self.rng.gen_bool(duplicate.min(1.0)) {
                 2
             } else {
                 1
             };
             for _ in 0..copies {
-                let jitter = if cfg.jitter_ms > 0.0 {
-                    self.rng.gen_range(0.0..cfg.jitter_ms)
+                let at_ms = if jitter_ms > 0.0 {
+                    let jitter = self.rng.gen_range(0.0..jitter_ms);
+                    arrival(self.now_ms, jitter)
                 } else {
-                    0.0
+                    steady_at_ms
                 };
-                let at_ms = self.now_ms
-                    + ((cfg.latency_ms + jitter) / STEP_MS as f64).ceil().max(1.0) as u64 * STEP_MS;
-                self.air.entry(at_ms).or_default().push(Flight {
-                    to,
-                    frame: frame.clone(),
-                });
+                copies_out.push((at_ms, to as u32));
             }
         }
+        // Copies of one broadcast due at the same time share one flight (the copies were
+        // made in the order they are delivered in).
+        for run in copies_out.chunk_by(|a, b| a.0 == b.0) {
+            let due = self.air.entry(run[0].0).or_default();
+            match due.last_mut() {
+                Some(f) if std::rc::Rc::ptr_eq(&f.frame, &frame) => {
+                    f.to.extend(run.iter().map(|c| c.1));
+                }
+                _ => due.push(Flight {
+                    to: run.iter().map(|c| c.1).collect(),
+                    frame: frame.clone(),
+                }),
+            }
+        }
+        copies_out.clear();
+        self.scratch_copies = copies_out;
     }
 
     fn shape_of(&self, i: usize, pose: (f64, f64, f64)) -> Shape {
@@ -809,10 +839,15 @@ impl Sim {
         let sonar = sonar_arm + SONAR_REACH_M + max_r + skin;
         let radio_reach = radio + skin;
         let widest = contact.max(sonar).max(radio_reach);
-        for (i, &(c, r)) in self.bounds.iter().enumerate() {
-            self.robot_grid.place(i, c, r);
-        }
+        // A grid with cells as wide as the widest reach: a query looks at a few cells.
         let nb = &mut self.neighbours;
+        if nb.grid_cell_m != widest {
+            nb.grid = Grid::new(widest);
+            nb.grid_cell_m = widest;
+        }
+        for (i, &(c, r)) in self.bounds.iter().enumerate() {
+            nb.grid.place(i, c, r);
+        }
         nb.made_at = self.bounds.iter().map(|b| b.0).collect();
         for lists in [&mut nb.contact, &mut nb.sonar, &mut nb.radio] {
             lists.resize_with(n, Vec::new);
@@ -821,7 +856,7 @@ impl Sim {
         let mut near = std::mem::take(&mut self.scratch);
         for i in 0..n {
             let c = self.bounds[i].0;
-            self.robot_grid.query(c, widest, &mut near);
+            nb.grid.query(c, widest, &mut near);
             for &j in &near {
                 if j == i {
                     continue;
@@ -966,22 +1001,6 @@ impl Sim {
         // casting every ray at everything near).
         let mut near = std::mem::take(&mut self.scratch);
         let mut others = std::mem::take(&mut self.scratch_robots);
-        // The sector's bounding box: the apex and points along the 5 m arc, widened by more
-        // than the arc's sagitta between them.
-        let (mut lo, mut hi) = (o, o);
-        for (c, s) in [ROT[0], ROT[3], ROT[6], ROT[9], ROT[12]] {
-            let u = turned(c, s);
-            let p = V2::new(o.x + SONAR_REACH_M * u.x, o.y + SONAR_REACH_M * u.y);
-            (lo, hi) = (
-                V2::new(lo.x.min(p.x), lo.y.min(p.y)),
-                V2::new(hi.x.max(p.x), hi.y.max(p.y)),
-            );
-        }
-        let pad = 0.05;
-        let (lo, hi) = (
-            V2::new(lo.x - pad, lo.y - pad),
-            V2::new(hi.x + pad, hi.y + pad),
-        );
         others.clear();
         others.extend(
             self.neighbours.sonar[i]
@@ -992,31 +1011,52 @@ impl Sim {
                     in_cone(o, axis, c, r)
                 }),
         );
-        self.obstacle_grid.query_box_unsorted(lo, hi, &mut near);
-        near.retain(|&k| {
-            let (c, r) = self.obstacle_bounds[k];
-            in_cone(o, axis, c, r)
-        });
+        near.clear();
+        if !self.obstacles.is_empty() {
+            // The sector's bounding box: the apex and points along the 5 m arc, widened by
+            // more than the arc's sagitta between them.
+            let (mut lo, mut hi) = (o, o);
+            for (c, s) in [ROT[0], ROT[3], ROT[6], ROT[9], ROT[12]] {
+                let u = turned(c, s);
+                let p = V2::new(o.x + SONAR_REACH_M * u.x, o.y + SONAR_REACH_M * u.y);
+                (lo, hi) = (
+                    V2::new(lo.x.min(p.x), lo.y.min(p.y)),
+                    V2::new(hi.x.max(p.x), hi.y.max(p.y)),
+                );
+            }
+            let pad = 0.05;
+            let (lo, hi) = (
+                V2::new(lo.x - pad, lo.y - pad),
+                V2::new(hi.x + pad, hi.y + pad),
+            );
+            self.obstacle_grid.query_box_unsorted(lo, hi, &mut near);
+            near.retain(|&k| {
+                let (c, r) = self.obstacle_bounds[k];
+                in_cone(o, axis, c, r)
+            });
+        }
         let mut best = f64::INFINITY;
         if !near.is_empty() || !others.is_empty() {
             // Seven rays across the 30° cone, 5° apart; the nearest echo wins.
-            for &(c, s) in ROT.iter().step_by(2) {
-                let d = turned(c, s);
-                let shapes = near
-                    .iter()
-                    .map(|&o| &self.obstacles[o])
-                    .chain(others.iter().map(|&j| &self.shapes[j]));
-                for sh in shapes {
-                    if let Some(t) = sh.ray(o, d) {
-                        if specular_deg > 0.0 {
-                            let p = V2::new(o.x + d.x * t, o.y + d.y * t);
-                            if sh.incidence(p, d) > deg(specular_deg) {
-                                continue;
-                            }
+            let rays: [V2; 7] = std::array::from_fn(|k| {
+                let (c, s) = ROT[2 * k];
+                turned(c, s)
+            });
+            let shapes = near
+                .iter()
+                .map(|&o| &self.obstacles[o])
+                .chain(others.iter().map(|&j| &self.shapes[j]));
+            for sh in shapes {
+                sh.rays(o, &rays, |k, t| {
+                    if specular_deg > 0.0 {
+                        let d = rays[k];
+                        let p = V2::new(o.x + d.x * t, o.y + d.y * t);
+                        if sh.incidence(p, d) > deg(specular_deg) {
+                            return;
                         }
-                        best = best.min(t);
                     }
-                }
+                    best = best.min(t);
+                });
             }
         }
         self.scratch = near;

@@ -150,6 +150,38 @@ impl Shape {
         }
     }
 
+    /// [`Shape::ray`] for each of the rays `o + t ds[k]`, calling `hit(k, t)` for each one
+    /// that hits: the same numbers, with what does not depend on the ray worked out once.
+    pub fn rays(&self, o: V2, ds: &[V2], mut hit: impl FnMut(usize, f64)) {
+        match self {
+            Shape::Circle { c, r } => {
+                let oc = o.sub(*c);
+                let cc = oc.dot(oc) - r * r;
+                for (k, d) in ds.iter().enumerate() {
+                    let b = oc.dot(*d);
+                    let disc = b * b - cc;
+                    if disc < 0.0 {
+                        continue;
+                    }
+                    let s = disc.sqrt();
+                    let (t1, t2) = (-b - s, -b + s);
+                    if t1 >= 0.0 {
+                        hit(k, t1);
+                    } else if t2 >= 0.0 {
+                        hit(k, 0.0);
+                    }
+                }
+            }
+            Shape::Poly(_) => {
+                for (k, d) in ds.iter().enumerate() {
+                    if let Some(t) = self.ray(o, *d) {
+                        hit(k, t);
+                    }
+                }
+            }
+        }
+    }
+
     /// The incidence angle of a ray hitting this shape at `p` (0 = head on), rad.
     pub fn incidence(&self, p: V2, d: V2) -> f64 {
         let n = match self {
