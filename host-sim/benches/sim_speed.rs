@@ -1,7 +1,8 @@
 //! Simulation speed: case 3 to the end, and circle swaps of 10, 100 and 1000 robots for a
 //! fixed stretch of simulated time (the firmware in Q16.16, as scenarios default to, and
 //! for 1000 robots also in f32). Prints the real-time factor and the wall-clock cost
-//! per robot-tick (one robot, one 10 ms step: firmware, controller, sonar, physics).
+//! per robot-tick (one robot, one 10 ms step: firmware, controller, sonar, physics), the
+//! best of three runs.
 //! `cargo bench -p host-sim --bench sim_speed`
 #![allow(missing_docs)]
 
@@ -11,19 +12,30 @@ use host_sim::report::Report;
 use host_sim::scenario::{Scenario, circle_swap};
 use host_sim::sim::{STEP_MS, Sim};
 
+/// Runs of each case: the best is reported (this machine's wall clock varies by tens of
+/// percent from run to run; the best run is the one least disturbed).
+const RUNS: usize = 3;
+
 fn measure(label: &str, scenario: Scenario, sim_s: Option<f64>) {
     let n = scenario.robots.len();
-    let mut sim = Sim::new(scenario, 1).unwrap();
-    let wall = Instant::now();
-    match sim_s {
-        None => sim.run(|_| {}),
-        Some(s) => {
-            while (sim.now_ms as f64) < s * 1000.0 {
-                sim.step();
+    let mut best: Option<(f64, Sim)> = None;
+    for _ in 0..RUNS {
+        let mut sim = Sim::new(scenario.clone(), 1).unwrap();
+        let wall = Instant::now();
+        match sim_s {
+            None => sim.run(|_| {}),
+            Some(s) => {
+                while (sim.now_ms as f64) < s * 1000.0 {
+                    sim.step();
+                }
             }
         }
+        let w = wall.elapsed().as_secs_f64();
+        if best.as_ref().is_none_or(|b| w < b.0) {
+            best = Some((w, sim));
+        }
     }
-    let w = wall.elapsed().as_secs_f64();
+    let Some((w, sim)) = best else { return };
     let sim_t = sim.now_ms as f64 / 1000.0;
     let robot_ticks = n as f64 * sim.now_ms as f64 / STEP_MS as f64;
     let r = Report::of(&sim, w);
