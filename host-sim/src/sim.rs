@@ -183,6 +183,19 @@ impl SimRobot {
     }
 }
 
+/// Where a robot's wheels would take it this step.
+#[derive(Debug)]
+struct Proposal {
+    pose: (f64, f64, f64),
+    /// The wheels' motion, m/s and rad/s.
+    v: f64,
+    w_wheels: f64,
+    shape: Shape,
+    bound: (V2, f64),
+    /// It would touch something: it stays where it is.
+    blocked: bool,
+}
+
 /// A frame in flight.
 #[derive(Debug, Clone)]
 struct Flight {
@@ -234,6 +247,7 @@ pub struct Sim {
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
+    proposals: Vec<Proposal>,
     scratch_copies: Vec<(u64, u32)>,
 }
 
@@ -551,6 +565,7 @@ impl Sim {
             scratch: Vec::new(),
             scratch_robots: Vec::new(),
             serial_out: Vec::new(),
+            proposals: Vec::new(),
             scratch_copies: Vec::new(),
         })
         .map(|mut sim: Sim| {
@@ -879,7 +894,8 @@ impl Sim {
 
     fn physics(&mut self, now: Instant, dt: f64) {
         let n = self.robots.len();
-        let mut proposals = Vec::with_capacity(n);
+        let mut proposals = std::mem::take(&mut self.proposals);
+        proposals.clear();
         let slip = self.scenario.noise.skid_slip;
         for i in 0..n {
             let (v, w_wheels) = self.robots[i].pioneer.step(now, dt);
@@ -907,14 +923,23 @@ impl Sim {
                 self.shape_of(i, next)
             };
             let bound = shape.bound();
-            proposals.push((next, v, w_wheels, shape, bound));
+            proposals.push(Proposal {
+                pose: next,
+                v,
+                w_wheels,
+                shape,
+                bound,
+                blocked: false,
+            });
         }
         let mut near = std::mem::take(&mut self.scratch_robots);
-        let mut blocked = vec![false; n];
         for i in 0..n {
-            let (_, _, _, ref shape, (c, r)) = proposals[i];
+            let (shape, (c, r)) = (&proposals[i].shape, proposals[i].bound);
             let mut hit = false;
-            self.obstacle_grid.query(c, r + 0.1, &mut near);
+            near.clear();
+            if !self.obstacles.is_empty() {
+                self.obstacle_grid.query(c, r + 0.1, &mut near);
+            }
             for &o in &near {
                 // Bounding circles farther apart than the smallest clearance so far: no
                 // contact and no new minimum can come of this pair.
@@ -935,7 +960,7 @@ impl Sim {
                 let j = j as usize;
                 // Against the other's proposal and its current pose: neither may overlap.
                 let (other_now, other_now_bound) = (&self.shapes[j], self.bounds[j]);
-                let (_, _, _, ref other_next, other_next_bound) = proposals[j];
+                let (other_next, other_next_bound) = (&proposals[j].shape, proposals[j].bound);
                 if j > i && !apart(self.bounds[i], other_now_bound, self.min_robot_clearance_m) {
                     self.min_robot_clearance_m = self
                         .min_robot_clearance_m
@@ -949,12 +974,13 @@ impl Sim {
                     hit = true;
                 }
             }
-            blocked[i] = hit;
+            proposals[i].blocked = hit;
         }
         self.scratch_robots = near;
-        for (i, (next, v, w, shape, bound)) in proposals.into_iter().enumerate() {
+        for (i, p) in proposals.drain(..).enumerate() {
+            let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];
-            if blocked[i] {
+            if p.blocked {
                 if !r.in_contact {
                     r.contacts += 1;
                     self.collisions += 1;
@@ -968,10 +994,11 @@ impl Sim {
                 r.path_m += (next.0 - r.pose.0).hypot(next.1 - r.pose.1);
                 r.pose = next;
                 r.pioneer.integrate_odometry(v, w, dt);
-                self.shapes[i] = shape;
-                self.bounds[i] = bound;
+                self.shapes[i] = p.shape;
+                self.bounds[i] = p.bound;
             }
         }
+        self.proposals = proposals;
     }
 
     /// One sonar reading for robot `i`'s disc, mm (None = the reading was lost); `facing`
