@@ -515,6 +515,13 @@ impl SimPioneer {
         );
     }
 
+    /// Would [`SimPioneer::sonar_due`] have anything to do at `now`? (A cheap test to call
+    /// every step; `sonar_due` itself returns a list.)
+    #[inline]
+    pub fn sonar_pending(&self, now: Instant) -> bool {
+        !(now < self.next_fire && self.state == ServerState::Open && self.sonar_on)
+    }
+
     /// Return the sonar discs due to fire at `now` (one per array every 40 ms). After a
     /// gap of more than eight cycles each disc is listed once: a disc fired twice at one
     /// pose reads the same, and the later reading replaces the earlier anyway.

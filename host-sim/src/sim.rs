@@ -671,7 +671,11 @@ impl Sim {
         // 2. Pioneer physics, sonar, SIPs → firmware.
         self.physics(now, dt);
         for i in 0..self.robots.len() {
-            let due = self.robots[i].pioneer.sonar_due(now);
+            let due = if self.robots[i].pioneer.sonar_pending(now) {
+                self.robots[i].pioneer.sonar_due(now)
+            } else {
+                heapless::Vec::new()
+            };
             if !due.is_empty() {
                 let th = self.robots[i].pose.2;
                 let (sin_th, cos_th) = th.sin_cos();
