@@ -1103,3 +1103,68 @@ impl Sim {
         Some((best.clamp(0.1, SONAR_REACH_M) * 1000.0).round() as u16)
     }
 }
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn within_agrees_with_hypot() {
+        let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(7);
+        for _ in 0..200_000 {
+            let range = rng.gen_range(0.01..20.0);
+            // Lengths near the range, where rounding decides.
+            let len = range * (1.0 + rng.gen_range(-1e-8..1e-8));
+            let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let (dx, dy) = (len * a.cos(), len * a.sin());
+            assert_eq!(within((dx, dy), range), dx.hypot(dy) <= range);
+            let (fx, fy) = (rng.gen_range(-30.0..30.0), rng.gen_range(-30.0..30.0));
+            assert_eq!(within((fx, fy), range), fx.hypot(fy) <= range);
+        }
+    }
+
+    /// Every pair the contact, sonar and radio code must consider is on the lists, step
+    /// after step, in a crowd that packs and moves (the lists are remade only now and then).
+    #[test]
+    fn neighbour_lists_always_hold_every_pair_within_reach() {
+        let mut s = crate::scenario::circle_swap(24, 6.0, 60.0);
+        s.radio.range_m = 3.0;
+        let mut sim = Sim::new(s, 1).unwrap();
+        let max_r = sim.bounds.iter().map(|b| b.1).fold(0.0, f64::max);
+        let arm = sim.robots[0]
+            .model
+            .sonar
+            .iter()
+            .map(|s| f64::from(s.x_mm).hypot(f64::from(s.y_mm)) / 1000.0)
+            .fold(0.0, f64::max);
+        let (contact, sonar) = (2.0 * max_r + CLEARANCE_REACH_M, arm + SONAR_REACH_M + max_r);
+        let mut moved = 0.0;
+        let start: Vec<V2> = sim.bounds.iter().map(|b| b.0).collect();
+        for _ in 0..3000 {
+            sim.step();
+            let nb = &sim.neighbours;
+            for i in 0..sim.robots.len() {
+                for j in 0..sim.robots.len() {
+                    if i == j {
+                        continue;
+                    }
+                    let (a, b) = (sim.bounds[i].0, sim.bounds[j].0);
+                    let d = (a.x - b.x).hypot(a.y - b.y);
+                    let on = |l: &[u32]| l.contains(&(j as u32));
+                    assert!(
+                        d > contact || on(&nb.contact[i]),
+                        "contact {i}-{j} at {d} m"
+                    );
+                    assert!(d > sonar || on(&nb.sonar[i]), "sonar {i}-{j} at {d} m");
+                    assert!(d > 3.0 || on(&nb.radio[i]), "radio {i}-{j} at {d} m");
+                }
+            }
+            assert!(nb.radio.iter().all(|l| l.is_sorted()));
+        }
+        for (a, b) in start.iter().zip(&sim.bounds) {
+            moved = f64::max(moved, (a.x - b.0.x).hypot(a.y - b.0.y));
+        }
+        // The robots did move well past the skin, so the lists were remade on the way.
+        assert!(moved > 3.0 * NEIGHBOUR_SKIN_M, "moved {moved} m");
+    }
+}

@@ -459,6 +459,52 @@ mod test {
     }
 
     #[test]
+    fn grid_place_moves_an_item_across_cells() {
+        let mut g = Grid::new(2.0);
+        for i in 0..10 {
+            g.place(i, V2::new(i as f64, 0.0), 0.2);
+        }
+        let mut out = Vec::new();
+        // Item 3 walks far away, in steps and then in one jump off the laid-out cells.
+        for k in 1..=20 {
+            g.place(3, V2::new(3.0, 0.5 * k as f64), 0.2);
+        }
+        g.place(3, V2::new(500.0, -300.0), 0.2);
+        g.query(V2::new(3.0, 0.0), 0.5, &mut out);
+        assert!(!out.contains(&3), "{out:?}");
+        g.query(V2::new(500.0, -300.0), 0.5, &mut out);
+        assert_eq!(out, [3]);
+        g.query(V2::new(4.5, 0.0), 10.0, &mut out);
+        assert_eq!(out, [0, 1, 2, 4, 5, 6, 7, 8, 9]);
+    }
+
+    #[test]
+    fn rays_are_ray_one_by_one() {
+        let shapes = [
+            Shape::rect(V2::new(2.0, 0.3), 0.4, 0.6, 0.4),
+            Shape::Circle {
+                c: V2::new(1.5, -0.2),
+                r: 0.25,
+            },
+            Shape::Circle {
+                c: V2::new(0.05, 0.0),
+                r: 0.25,
+            },
+        ];
+        let o = V2::new(0.0, 0.0);
+        let ds: Vec<V2> = (-6..=6)
+            .map(|k| V2::new((0.1 * f64::from(k)).cos(), (0.1 * f64::from(k)).sin()))
+            .collect();
+        for sh in &shapes {
+            let mut got = vec![None; ds.len()];
+            sh.rays(o, &ds, |k, t| got[k] = Some(t));
+            let want: Vec<Option<f64>> = ds.iter().map(|d| sh.ray(o, *d)).collect();
+            assert_eq!(got, want);
+            assert!(got.iter().any(Option::is_some));
+        }
+    }
+
+    #[test]
     fn rays_and_clearances() {
         let b = Shape::rect(V2::new(2.0, 0.0), 0.4, 0.4, 0.0);
         let t = b.ray(V2::new(0.0, 0.0), V2::new(1.0, 0.0)).unwrap();
