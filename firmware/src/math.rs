@@ -278,6 +278,30 @@ pub const fn isqrt_u64(n: u64) -> u64 {
     result
 }
 
+/// [`sqrt_q16`] as this target computes it best: on a 64-bit host (the simulator) from the
+/// FPU's correctly rounded square root, corrected to the exact floor; elsewhere digit by
+/// digit. The same result for every input (tested against each other).
+#[inline]
+fn sqrt_q16_here(v: u32) -> u32 {
+    #[cfg(target_pointer_width = "64")]
+    {
+        let x = u64::from(v) << FRAC;
+        // x < 2^48 is exact as an f64 and its rounded root is within one of the floor.
+        let mut r = libm::sqrt(x as f64) as u64;
+        while r * r > x {
+            r -= 1;
+        }
+        while (r + 1) * (r + 1) <= x {
+            r += 1;
+        }
+        r as u32
+    }
+    #[cfg(not(target_pointer_width = "64"))]
+    {
+        sqrt_q16(v)
+    }
+}
+
 /// `floor(√(v · 2^16))`, the Q16.16 square root of the Q16.16 `v`, digit by digit on
 /// 32-bit words: two bits of the radicand come in per step, the remainder stays below
 /// 2 · root + 1 < 2^25, so nothing is 64-bit (same result as `isqrt_u64(v << 16)`).
@@ -384,7 +408,7 @@ impl Real for Fx {
         if self.0 <= 0 {
             return Fx(0);
         }
-        Fx(sqrt_q16(self.0 as u32) as i32)
+        Fx(sqrt_q16_here(self.0 as u32) as i32)
     }
     fn atan2(self, x: Fx) -> Fx {
         let (y, x) = (i64::from(self.0), i64::from(x.0));
@@ -550,6 +574,25 @@ mod test {
                 isqrt_u64(u64::from(v) << FRAC),
                 "√{v}"
             );
+            assert_eq!(sqrt_q16_here(v), sqrt_q16(v), "√{v}");
+        }
+    }
+
+    #[test]
+    fn host_sqrt_is_the_digit_by_digit_sqrt_near_every_square() {
+        // Where a floor could go wrong: radicands just below, at and above k², for k
+        // across the whole range (v · 2^16 = k² needs k² to be a multiple of 2^16).
+        let mut k: u64 = 1;
+        while k * k < (1u64 << 48) {
+            for x in [k * k - 1, k * k, k * k + 1] {
+                for v in [(x >> FRAC) as u32, ((x + 0xFFFF) >> FRAC) as u32] {
+                    assert_eq!(sqrt_q16_here(v), sqrt_q16(v), "√{v}");
+                }
+            }
+            k += 1 + k / 64;
+        }
+        for v in [0, 1, 2, 3, u32::MAX, u32::MAX - 1, 1 << 31, (1 << 31) - 1] {
+            assert_eq!(sqrt_q16_here(v), sqrt_q16(v), "√{v}");
         }
     }
 
