@@ -308,6 +308,7 @@ struct Neighbours {
     radio: Vec<Vec<u32>>,
     grid: Grid,
     grid_cell_m: f64,
+    sonar_arm_m: Option<f64>,
 }
 
 /// Is the vector `(dx, dy)` at most `range` long? The same answer as
@@ -844,13 +845,14 @@ impl Sim {
         }
         let n = self.bounds.len();
         let max_r = self.bounds.iter().map(|b| b.1).fold(0.0, f64::max);
-        // The farthest a sensor sits from its robot's centre.
-        let sonar_arm = self
-            .robots
-            .iter()
-            .flat_map(|r| r.model.sonar.iter())
-            .map(|s| f64::from(s.x_mm).hypot(f64::from(s.y_mm)) / 1000.0)
-            .fold(0.0, f64::max);
+        // The farthest a sensor sits from its robot's centre (the fleet does not change).
+        let sonar_arm = *self.neighbours.sonar_arm_m.get_or_insert_with(|| {
+            self.robots
+                .iter()
+                .flat_map(|r| r.model.sonar.iter())
+                .map(|s| f64::from(s.x_mm).hypot(f64::from(s.y_mm)) / 1000.0)
+                .fold(0.0, f64::max)
+        });
         let radio = self.scenario.radio.range_m.max(0.0);
         let skin = NEIGHBOUR_SKIN_M + 0.1;
         // Centre-to-centre reaches, each with the skin and a step's motion added.
