@@ -249,6 +249,7 @@ pub struct Sim {
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
     scratch_copies: Vec<(u64, u32)>,
+    touched: Vec<usize>,
 }
 
 /// The sonar's cone: 30° wide, echoes up to 5 m.
@@ -568,6 +569,7 @@ impl Sim {
             serial_out: Vec::new(),
             proposals: Vec::new(),
             scratch_copies: Vec::new(),
+            touched: Vec::new(),
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
@@ -653,12 +655,16 @@ impl Sim {
         let mut buf = [0u8; 512];
         // The neighbour lists hold for this whole step (it moves no one more than their margin).
         self.update_neighbours();
+        // The robots whose brains are called this step: only their phases can change.
+        let mut touched = std::mem::take(&mut self.touched);
+        touched.clear();
         // 1. Firmware → Pioneer, firmware → radio.
         for i in 0..self.robots.len() {
             // A node is polled only when its own deadline says so (or it was just fed).
             if now < self.due[i] {
                 continue;
             }
+            touched.push(i);
             let n = self.robots[i].brain.poll_aria(now, &mut buf);
             if n > 0 {
                 let bytes = self.serial(&buf[..n]);
@@ -692,6 +698,7 @@ impl Sim {
                 self.robots[i].pioneer.swap_output(&mut out);
                 let bytes = self.serial(&out);
                 self.robots[i].brain.handle_aria(now, &bytes);
+                touched.push(i);
                 drop(bytes);
                 self.serial_out = out;
                 self.due[i] = Instant::ZERO;
@@ -708,15 +715,16 @@ impl Sim {
                     self.radio_delivered += 1;
                     self.robots[to].brain.handle_radio(now, &f.frame);
                     self.due[to] = Instant::ZERO;
+                    touched.push(to);
                 }
             }
         }
-        // 4. Book-keeping.
+        // 4. Book-keeping. A robot left alone this step is in the phase it was in at the
+        // last step, when no one was avoiding yet.
         if self.first_avoidance.is_none()
-            && self
-                .robots
+            && touched
                 .iter()
-                .any(|r| r.brain.phase() == Phase::Avoiding)
+                .any(|&i| self.robots[i].brain.phase() == Phase::Avoiding)
         {
             let mut d = f64::INFINITY;
             for a in 0..self.robots.len() {
@@ -727,6 +735,7 @@ impl Sim {
             }
             self.first_avoidance = Some((self.now_ms as f64 / 1000.0, d));
         }
+        self.touched = touched;
         self.now_ms += STEP_MS;
         let t_s = self.now_ms as f64 / 1000.0;
         for r in &mut self.robots {
