@@ -678,17 +678,15 @@ impl Sim {
         // 2. Pioneer physics, sonar, SIPs → firmware.
         self.physics(now, dt);
         for i in 0..self.robots.len() {
-            let due = if self.robots[i].pioneer.sonar_pending(now) {
-                self.robots[i].pioneer.sonar_due(now)
-            } else {
-                heapless::Vec::new()
-            };
-            if !due.is_empty() {
-                let th = self.robots[i].pose.2;
-                let (sin_th, cos_th) = th.sin_cos();
-                for disc in due {
-                    if let Some(mm) = self.sonar(i, disc, V2::new(cos_th, sin_th)) {
-                        self.robots[i].pioneer.record_sonar(disc, mm);
+            if self.robots[i].pioneer.sonar_pending(now) {
+                let due = self.robots[i].pioneer.sonar_due(now);
+                if !due.is_empty() {
+                    let th = self.robots[i].pose.2;
+                    let (sin_th, cos_th) = th.sin_cos();
+                    for &disc in due.iter() {
+                        if let Some(mm) = self.sonar(i, disc, V2::new(cos_th, sin_th)) {
+                            self.robots[i].pioneer.record_sonar(disc, mm);
+                        }
                     }
                 }
             }
@@ -992,7 +990,7 @@ impl Sim {
             proposals[i].blocked = hit;
         }
         self.scratch_robots = near;
-        for (i, p) in proposals.drain(..).enumerate() {
+        for (i, p) in proposals.iter_mut().enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];
             if p.blocked {
@@ -1009,10 +1007,12 @@ impl Sim {
                 r.path_m += (next.0 - r.pose.0).hypot(next.1 - r.pose.1);
                 r.pose = next;
                 r.pioneer.integrate_odometry(v, w, dt);
-                self.shapes[i] = p.shape;
+                // (A swap, not a move: the old shape is dropped with the proposals.)
+                std::mem::swap(&mut self.shapes[i], &mut p.shape);
                 self.bounds[i] = p.bound;
             }
         }
+        proposals.clear();
         self.proposals = proposals;
     }
 
