@@ -167,10 +167,6 @@ impl Real for f32 {
 pub struct Fx(pub i32);
 
 const FRAC: u32 = 16;
-
-// The basic operations are marked inline for 64-bit hosts only (`cfg_attr` below): there
-// the simulator runs thousands of robots and inlining them makes a Q16.16 tick a fifth
-// cheaper; on the Cortex-M parts it would cost flash (+10 % on the M0) for little.
 const ONE_BITS: i64 = 1 << FRAC;
 
 /// The exact product of two `i32` as `i64`, from 16-bit halves and 32-bit multiplies: a
@@ -192,6 +188,9 @@ pub fn wide_mul(a: i32, b: i32) -> i64 {
     }
 }
 
+// The basic operations are marked inline for 64-bit hosts only (the `cfg_attr`s): there
+// the simulator runs a thousand robots' ticks, and inlining them makes its Q16.16 runs a
+// fifth cheaper; on the Cortex-M parts it would cost flash (+10 % on the M0).
 #[cfg_attr(target_pointer_width = "64", inline)]
 fn sat(v: i64) -> Fx {
     Fx(v.clamp(i64::from(i32::MIN + 1), i64::from(i32::MAX)) as i32)
@@ -279,8 +278,8 @@ pub const fn isqrt_u64(n: u64) -> u64 {
 }
 
 /// [`sqrt_q16`] as this target computes it best: on a 64-bit host (the simulator) from the
-/// FPU's correctly rounded square root, corrected to the exact floor; elsewhere digit by
-/// digit. The same result for every input (tested against each other).
+/// FPU's correctly rounded square root, then corrected to the exact floor (so the result is
+/// the same; tested against each other near every square); elsewhere digit by digit.
 #[inline]
 fn sqrt_q16_here(v: u32) -> u32 {
     #[cfg(target_pointer_width = "64")]

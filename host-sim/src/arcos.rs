@@ -523,11 +523,11 @@ impl SimPioneer {
     }
 
     /// Return the sonar discs due to fire at `now` (one per array every 40 ms). After a
-    /// gap of more than eight cycles each disc is listed once: a disc fired twice at one
-    /// pose reads the same, and the later reading replaces the earlier anyway.
+    /// gap of more than eight cycles each disc is listed once: a second firing at the same
+    /// pose would only replace the first reading.
     pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<usize, 16> {
         let mut due = heapless::Vec::new();
-        if now < self.next_fire && self.state == ServerState::Open && self.sonar_on {
+        if !self.sonar_pending(now) {
             return due;
         }
         if self.state != ServerState::Open || !self.sonar_on {
