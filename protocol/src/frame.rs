@@ -16,9 +16,8 @@
 //! [`Error::BadIntegrity`], not a forgery), version, tag, kind, the replay window, then
 //! decodes; only a frame that passes everything moves the sender's window.
 
-use blake2::Blake2sMac;
-use blake2::digest::consts::U16;
-use blake2::digest::{FixedOutput, Mac};
+use blake2::Blake2sVarCore;
+use blake2::digest::core_api::{Block, Buffer, UpdateCore, VariableOutputCore};
 
 use crate::msg::{Kind, MAX_PAYLOAD, Message};
 use crate::{Error, PROTOCOL_VERSION, Result};
@@ -115,22 +114,43 @@ const CRC_TABLE: [u16; 256] = {
     t
 };
 
-/// The keyed MAC, initialised once: keying BLAKE2s costs a whole compression, so an
-/// endpoint keeps the keyed state and clones it per frame.
+/// The keyed MAC (keyed BLAKE2s-128, RFC 7693), keyed once: the key is BLAKE2s's first
+/// block, and an endpoint keeps the state after compressing it, so a tag costs the message's
+/// blocks only. (RustCrypto's `Blake2sMac` keeps the key block buffered until data follows,
+/// so cloning a keyed `Blake2sMac` per frame compressed the key block again every time.)
 #[derive(Clone)]
-struct Keyed(Option<Blake2sMac<U16>>);
+struct Keyed(Blake2sVarCore);
 
 impl Keyed {
     fn new(key: &Key) -> Self {
-        // The key is 32 bytes and the personalisation 8: both within BLAKE2s limits, so
-        // construction cannot fail; if it did, every tag would be refused.
-        Keyed(Blake2sMac::<U16>::new_with_salt_and_personal(&key.0, &[], PERSONAL).ok())
+        // The key is 32 bytes, the tag 16 and the personalisation 8: all within BLAKE2s's
+        // limits (checked at compile time below).
+        const _: () = assert!(TAG_LEN <= 32 && PERSONAL.len() <= 8);
+        let mut core = Blake2sVarCore::new_with_params(&[], PERSONAL, key.0.len(), TAG_LEN);
+        let mut block = Block::<Blake2sVarCore>::default();
+        for (d, s) in block.iter_mut().zip(key.0.iter()) {
+            *d = *s;
+        }
+        core.update_blocks(core::slice::from_ref(&block));
+        Keyed(core)
     }
 
+    /// The tag of `bytes`, which are never empty (a frame starts with its header): with an
+    /// empty message the key block itself would have been the last block.
     fn tag(&self, bytes: &[u8]) -> Option<[u8; TAG_LEN]> {
-        let mut mac = self.0.clone()?;
-        mac.update(bytes);
-        Some(mac.finalize_fixed().into())
+        if bytes.is_empty() {
+            return None;
+        }
+        let mut core = self.0.clone();
+        let mut buffer = Buffer::<Blake2sVarCore>::default();
+        buffer.digest_blocks(bytes, |blocks| core.update_blocks(blocks));
+        let mut full = Default::default();
+        core.finalize_variable_core(&mut buffer, &mut full);
+        let mut t = [0u8; TAG_LEN];
+        for (d, s) in t.iter_mut().zip(full.iter()) {
+            *d = *s;
+        }
+        Some(t)
     }
 }
 
@@ -413,6 +433,39 @@ mod test {
     #[test]
     fn crc_check_value() {
         assert_eq!(crc16(b"123456789"), 0x29B1);
+    }
+
+    /// The tag from the pre-keyed state is RustCrypto's keyed BLAKE2s-128, for every
+    /// message length a frame can have and around each block boundary.
+    #[test]
+    fn tag_is_keyed_blake2s_128() {
+        use blake2::Blake2sMac;
+        use blake2::digest::consts::U16;
+        use blake2::digest::{FixedOutput, Mac};
+        let mut x = 0x1234_5678_9abc_def0u64;
+        let mut byte = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        };
+        for round in 0..4 {
+            let key = Key(core::array::from_fn(|_| byte()));
+            let keyed = Keyed::new(&key);
+            let msg: [u8; MAX_FRAME_LEN] = core::array::from_fn(|_| byte());
+            for len in 1..=MAX_FRAME_LEN {
+                let mut mac =
+                    Blake2sMac::<U16>::new_with_salt_and_personal(&key.0, &[], PERSONAL).unwrap();
+                mac.update(&msg[..len]);
+                let want: [u8; TAG_LEN] = mac.finalize_fixed().into();
+                assert_eq!(
+                    keyed.tag(&msg[..len]),
+                    Some(want),
+                    "round {round}, {len} bytes"
+                );
+            }
+        }
+        assert_eq!(Keyed::new(&Key([7; 32])).tag(&[]), None);
     }
 
     fn h(sender: u8, epoch: u16, seq: u32) -> Header {
