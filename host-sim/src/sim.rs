@@ -243,7 +243,8 @@ pub struct Sim {
     /// Each robot's footprint at its current pose, and its bounding circle.
     shapes: Vec<Shape>,
     bounds: Vec<(V2, f64)>,
-    /// Reused buffers of the sonar model and the physics.
+    /// Reused buffers: obstacle (or, in the neighbour lists, robot) indices, and the robots
+    /// in a sonar cone.
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
@@ -541,7 +542,7 @@ impl Sim {
         let mut obstacle_grid = Grid::new(2.0);
         for (i, o) in obstacles.iter().enumerate() {
             let (c, r) = o.bound();
-            obstacle_grid.insert(i, c, r);
+            obstacle_grid.place(i, c, r);
         }
         Ok(Sim {
             scenario,
@@ -945,7 +946,7 @@ impl Sim {
                 blocked: false,
             });
         }
-        let mut near = std::mem::take(&mut self.scratch_robots);
+        let mut near = std::mem::take(&mut self.scratch);
         for i in 0..n {
             let (shape, (c, r)) = (&proposals[i].shape, proposals[i].bound);
             let mut hit = false;
@@ -989,7 +990,7 @@ impl Sim {
             }
             proposals[i].blocked = hit;
         }
-        self.scratch_robots = near;
+        self.scratch = near;
         for (i, p) in proposals.iter_mut().enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];

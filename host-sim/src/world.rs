@@ -339,11 +339,6 @@ impl Grid {
             .then(|| ((gy - oy) * w + (gx - ox)) as usize)
     }
 
-    /// Insert item `i` with bounding circle `(c, r)`; the same as [`Grid::place`].
-    pub fn insert(&mut self, i: usize, c: V2, r: f64) {
-        self.place(i, c, r);
-    }
-
     /// Put item `i` (new or placed before) at bounding circle `(c, r)`.
     pub fn place(&mut self, i: usize, c: V2, r: f64) {
         self.max_r = self.max_r.max(r);
@@ -442,7 +437,7 @@ mod test {
     fn grid_clear_forgets_every_item_and_queries_find_the_new_ones() {
         let mut g = Grid::new(2.0);
         for i in 0..50 {
-            g.insert(i, V2::new(i as f64 * 3.0, 1.0), 0.3);
+            g.place(i, V2::new(i as f64 * 3.0, 1.0), 0.3);
         }
         let mut out = Vec::new();
         g.query(V2::new(30.0, 1.0), 1.0, &mut out);
@@ -450,8 +445,8 @@ mod test {
         g.clear();
         g.query(V2::new(30.0, 1.0), 1.0, &mut out);
         assert!(out.is_empty());
-        g.insert(7, V2::new(60.0, 1.0), 0.3);
-        g.insert(8, V2::new(-20.0, 4.0), 0.3);
+        g.place(7, V2::new(60.0, 1.0), 0.3);
+        g.place(8, V2::new(-20.0, 4.0), 0.3);
         g.query(V2::new(30.0, 1.0), 100.0, &mut out);
         assert_eq!(out, [7, 8]);
         g.query_box_unsorted(V2::new(59.0, 0.0), V2::new(61.0, 2.0), &mut out);
@@ -536,9 +531,9 @@ mod test {
     #[test]
     fn grid_finds_neighbours() {
         let mut g = Grid::new(1.0);
-        g.insert(0, V2::new(0.0, 0.0), 0.3);
-        g.insert(1, V2::new(5.0, 5.0), 0.3);
-        g.insert(2, V2::new(0.9, 0.2), 0.3);
+        g.place(0, V2::new(0.0, 0.0), 0.3);
+        g.place(1, V2::new(5.0, 5.0), 0.3);
+        g.place(2, V2::new(0.9, 0.2), 0.3);
         let mut out = Vec::new();
         g.query(V2::new(0.0, 0.0), 1.0, &mut out);
         assert_eq!(out, [0, 2]);
