@@ -169,11 +169,25 @@ pub struct Fx(pub i32);
 const FRAC: u32 = 16;
 const ONE_BITS: i64 = 1 << FRAC;
 
+/// The exact product of two `i32` as `i64`. On a 64-bit host (the simulator) that is the
+/// machine's multiply; elsewhere it is [`wide_mul_halves`].
+#[inline]
+pub fn wide_mul(a: i32, b: i32) -> i64 {
+    #[cfg(target_pointer_width = "64")]
+    {
+        i64::from(a) * i64::from(b)
+    }
+    #[cfg(not(target_pointer_width = "64"))]
+    {
+        wide_mul_halves(a, b)
+    }
+}
+
 /// The exact product of two `i32` as `i64`, from 16-bit halves and 32-bit multiplies: a
 /// Cortex-M0 has no 32 × 32 → 64 multiply, and the compiler's `i64 × i64` is a library
 /// call (`__aeabi_lmul`) several times longer.
 #[inline]
-pub fn wide_mul(a: i32, b: i32) -> i64 {
+pub fn wide_mul_halves(a: i32, b: i32) -> i64 {
     let (ua, ub) = (a.unsigned_abs(), b.unsigned_abs());
     let (ah, al) = (ua >> 16, ua & 0xFFFF);
     let (bh, bl) = (ub >> 16, ub & 0xFFFF);
@@ -224,17 +238,31 @@ impl Mul for Fx {
     type Output = Fx;
     #[cfg_attr(target_pointer_width = "64", inline)]
     fn mul(self, o: Fx) -> Fx {
-        // (a·b + 2^15) >> 16, rounding to nearest, from 16-bit halves: with a = ah·2^16 +
-        // al (ah signed, al unsigned), a·b + 2^15 = 2^16 (ah·bh·2^16 + ah·bl + al·bh) +
-        // (al·bl + 2^15), and the last term is non-negative, so the shift distributes.
-        // Each product fits 32 bits (a Cortex-M0 MULS); only additions are 64-bit.
-        let (a, b) = (self.0, o.0);
-        let (ah, al) = (a >> FRAC, (a as u32) & 0xFFFF);
-        let (bh, bl) = (b >> FRAC, (b as u32) & 0xFFFF);
-        let low = (al * bl + 0x8000) >> FRAC;
-        let cross = i64::from(ah * bl as i32) + i64::from(al as i32 * bh);
-        sat((i64::from(ah * bh) << FRAC) + cross + i64::from(low))
+        // (a·b + 2^15) >> 16, rounding to nearest: on a 64-bit host with the machine's
+        // multiply (|a·b| <= 2^62, so nothing overflows), elsewhere from halves.
+        #[cfg(target_pointer_width = "64")]
+        {
+            sat((i64::from(self.0) * i64::from(o.0) + 0x8000) >> FRAC)
+        }
+        #[cfg(not(target_pointer_width = "64"))]
+        {
+            sat(mul_halves(self.0, o.0))
+        }
     }
+}
+
+/// `(a·b + 2^15) >> 16` from 16-bit halves: with a = ah·2^16 + al (ah signed, al
+/// unsigned), a·b + 2^15 = 2^16 (ah·bh·2^16 + ah·bl + al·bh) + (al·bl + 2^15), and the last
+/// term is non-negative, so the shift distributes. Each product fits 32 bits (a Cortex-M0
+/// MULS); only additions are 64-bit.
+#[cfg_attr(target_pointer_width = "64", allow(dead_code))]
+#[inline]
+fn mul_halves(a: i32, b: i32) -> i64 {
+    let (ah, al) = (a >> FRAC, (a as u32) & 0xFFFF);
+    let (bh, bl) = (b >> FRAC, (b as u32) & 0xFFFF);
+    let low = (al * bl + 0x8000) >> FRAC;
+    let cross = i64::from(ah * bl as i32) + i64::from(al as i32 * bh);
+    (i64::from(ah * bh) << FRAC) + cross + i64::from(low)
 }
 impl Div for Fx {
     type Output = Fx;
@@ -596,7 +624,7 @@ mod test {
     }
 
     #[test]
-    fn wide_mul_is_the_exact_product() {
+    fn wide_mul_and_mul_by_halves_are_the_exact_products() {
         let edges = [
             0,
             1,
@@ -612,6 +640,9 @@ mod test {
         for &a in &edges {
             for &b in &edges {
                 assert_eq!(wide_mul(a, b), i64::from(a) * i64::from(b), "{a} × {b}");
+                assert_eq!(wide_mul_halves(a, b), wide_mul(a, b), "{a} × {b}");
+                let want = (i64::from(a) * i64::from(b) + 0x8000) >> FRAC;
+                assert_eq!(mul_halves(a, b), want, "{a} · {b}");
             }
         }
         let mut x = 0x1234_5678_9abc_def0u64;
@@ -621,6 +652,9 @@ mod test {
             x ^= x << 17;
             let (a, b) = (x as i32, (x >> 32) as i32);
             assert_eq!(wide_mul(a, b), i64::from(a) * i64::from(b), "{a} × {b}");
+            assert_eq!(wide_mul_halves(a, b), wide_mul(a, b), "{a} × {b}");
+            let want = (i64::from(a) * i64::from(b) + 0x8000) >> FRAC;
+            assert_eq!(mul_halves(a, b), want, "{a} · {b}");
         }
     }
 

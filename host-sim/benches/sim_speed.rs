@@ -13,13 +13,21 @@ use host_sim::scenario::{Scenario, circle_swap};
 use host_sim::sim::{STEP_MS, Sim};
 
 /// Runs of each case: the best is reported (this machine's wall clock varies by tens of
-/// percent from run to run; the best run is the one least disturbed).
+/// percent from run to run; the best run is the one least disturbed). `SIM_SPEED_RUNS`
+/// overrides it (1 for counting instructions under callgrind).
 const RUNS: usize = 3;
+
+fn runs() -> usize {
+    std::env::var("SIM_SPEED_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(RUNS)
+}
 
 fn measure(label: &str, scenario: Scenario, sim_s: Option<f64>) {
     let n = scenario.robots.len();
     let mut best: Option<(f64, Sim)> = None;
-    for _ in 0..RUNS {
+    for _ in 0..runs() {
         let mut sim = Sim::new(scenario.clone(), 1).unwrap();
         let wall = Instant::now();
         match sim_s {
