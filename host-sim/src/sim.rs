@@ -291,6 +291,18 @@ fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
     s.is_finite() && dx * dx + dy * dy > s * s
 }
 
+/// [`clearance`] with the commonest case, two discs (P3-DX footprints), inline: the same
+/// numbers without the call.
+#[inline]
+fn clearance_of(s: &Shape, t: &Shape) -> f64 {
+    match (s, t) {
+        (Shape::Circle { c: a, r: ra }, Shape::Circle { c: b, r: rb }) => {
+            (a.x - b.x).hypot(a.y - b.y) - ra - rb
+        }
+        _ => clearance(s, t),
+    }
+}
+
 /// Robot pairs whose bounding circles are less than this apart are always measured for the
 /// report's smallest clearance (farther pairs cannot be in contact before they are).
 const CLEARANCE_REACH_M: f64 = 1.2;
@@ -978,12 +990,12 @@ impl Sim {
                 if j > i && !apart(self.bounds[i], other_now_bound, self.min_robot_clearance_m) {
                     self.min_robot_clearance_m = self
                         .min_robot_clearance_m
-                        .min(clearance(&self.shapes[i], other_now));
+                        .min(clearance_of(&self.shapes[i], other_now));
                 }
                 if apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0) {
                     continue;
                 }
-                let d = clearance(shape, other_now).min(clearance(shape, other_next));
+                let d = clearance_of(shape, other_now).min(clearance_of(shape, other_next));
                 if d <= 0.0 {
                     hit = true;
                 }
@@ -1005,7 +1017,8 @@ impl Sim {
             } else {
                 r.in_contact = false;
                 r.pioneer.stalled = false;
-                r.path_m += (next.0 - r.pose.0).hypot(next.1 - r.pose.1);
+                // The step's chord: (v dt cos, v dt sin) of the mid heading, |v| dt long.
+                r.path_m += (v * dt).abs();
                 r.pose = next;
                 r.pioneer.integrate_odometry(v, w, dt);
                 // (A swap, not a move: the old shape is dropped with the proposals.)
