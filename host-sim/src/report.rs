@@ -30,7 +30,7 @@ pub struct RobotReport {
     pub path_length_m: f64,
     /// When it came within 0.10 m of its goal for good, s.
     pub time_to_goal_s: Option<f64>,
-    /// Contacts it was in.
+    /// Contacts it began (each lasts until it is 1 cm clear of everything again).
     pub contacts: u32,
 }
 
@@ -47,7 +47,8 @@ pub struct Report {
     pub duration_s: f64,
     /// Time until the last robot reached its goal, s.
     pub makespan_s: Option<f64>,
-    /// Contacts.
+    /// Contacts begun, summed over the robots (a contact lasts until the robot is 1 cm
+    /// clear of everything again).
     pub collisions: u32,
     /// Smallest footprint-to-footprint distance between robots, m.
     pub min_robot_clearance_m: Option<f64>,

@@ -148,8 +148,9 @@ pub struct SimRobot {
     pub path_m: f64,
     /// First time within the goal tolerance for good, s.
     pub reached_at: Option<f64>,
-    /// Contacts this robot was in.
+    /// Contacts this robot began.
     pub contacts: u32,
+    /// In a contact: stalled against something, and not yet clear of it again.
     in_contact: bool,
     /// (sin, cos) of each sonar disc's heading on the robot.
     disc_turns: Vec<(f64, f64)>,
@@ -220,7 +221,8 @@ pub struct Sim {
     air: std::collections::BTreeMap<u64, Vec<Flight>>,
     /// Simulated time, ms.
     pub now_ms: u64,
-    /// Contacts (rising edges, robot–robot and robot–obstacle).
+    /// Contacts begun, robot–robot and robot–obstacle, summed over the robots (each lasts
+    /// until its robot is [`CONTACT_RELEASE_M`] clear of everything).
     pub collisions: u32,
     /// Smallest footprint-to-footprint distance between robots, m.
     pub min_robot_clearance_m: f64,
@@ -302,6 +304,10 @@ fn clearance_of(s: &Shape, t: &Shape) -> f64 {
         _ => clearance(s, t),
     }
 }
+
+/// A contact ends when the robot is this far clear of everything it touched (more than two
+/// steps' travel at top speed): until then, stalling again is the same contact.
+pub const CONTACT_RELEASE_M: f64 = 0.01;
 
 /// Robot pairs whose bounding circles are less than this apart are always measured for the
 /// report's smallest clearance (farther pairs cannot be in contact before they are).
@@ -1015,7 +1021,6 @@ impl Sim {
                 r.pioneer.stalled = true;
                 r.pioneer.integrate_odometry(0.0, 0.0, dt);
             } else {
-                r.in_contact = false;
                 r.pioneer.stalled = false;
                 // The step's chord: (v dt cos, v dt sin) of the mid heading, |v| dt long.
                 r.path_m += (v * dt).abs();
@@ -1026,8 +1031,44 @@ impl Sim {
                 self.bounds[i] = p.bound;
             }
         }
+        // A contact lasts until the robot is clear of everything by the release distance:
+        // pushing again against what it touches is the same contact.
+        for (i, p) in proposals.iter().enumerate() {
+            if self.robots[i].in_contact
+                && !p.blocked
+                && self.clearance_within(i, CONTACT_RELEASE_M) > CONTACT_RELEASE_M
+            {
+                self.robots[i].in_contact = false;
+            }
+        }
         proposals.clear();
         self.proposals = proposals;
+    }
+
+    /// Robot `i`'s smallest clearance to the other robots and the obstacles, where that is
+    /// at most `reach` (farther: some value above `reach`).
+    fn clearance_within(&mut self, i: usize, reach: f64) -> f64 {
+        let (shape, bound) = (&self.shapes[i], self.bounds[i]);
+        let mut d = f64::INFINITY;
+        for &j in &self.neighbours.contact[i] {
+            let j = j as usize;
+            if !apart(bound, self.bounds[j], reach) {
+                d = d.min(clearance_of(shape, &self.shapes[j]));
+            }
+        }
+        if !self.obstacles.is_empty() {
+            let mut near = std::mem::take(&mut self.scratch);
+            near.clear();
+            self.obstacle_grid
+                .query(bound.0, bound.1 + reach + 0.1, &mut near);
+            for &o in &near {
+                if !apart(bound, self.obstacle_bounds[o], reach) {
+                    d = d.min(clearance(&self.shapes[i], &self.obstacles[o]));
+                }
+            }
+            self.scratch = near;
+        }
+        d
     }
 
     /// One sonar reading for robot `i`'s disc, mm (None = the reading was lost); `facing`
@@ -1146,6 +1187,70 @@ mod test {
             let (fx, fy) = (rng.gen_range(-30.0..30.0), rng.gen_range(-30.0..30.0));
             assert_eq!(within((fx, fy), range), fx.hypot(fy) <= range);
         }
+    }
+
+    /// A brain that opens the Pioneer, enables the motors and then says `VEL 300` for half
+    /// a second and `VEL 0` for the next, every 100 ms: it drives into whatever is in front
+    /// of it, stops, and pushes again.
+    struct Pusher {
+        script: Vec<Vec<u8>>,
+        next_ms: u64,
+    }
+
+    impl Pusher {
+        fn new() -> Pusher {
+            let script = ["SYNC0", "SYNC1", "SYNC2", "OPEN", "ENABLE 1"]
+                .iter()
+                .rev()
+                .map(|c| crate::aria::encode(c).unwrap())
+                .collect();
+            Pusher { script, next_ms: 0 }
+        }
+    }
+
+    impl Brain for Pusher {
+        fn handle_aria(&mut self, _now: Instant, _bytes: &[u8]) {}
+        fn poll_aria(&mut self, now: Instant, out: &mut [u8]) -> usize {
+            if now.as_millis() < self.next_ms {
+                return 0;
+            }
+            self.next_ms = now.as_millis() + 100;
+            let push = (now.as_millis() / 500).is_multiple_of(2);
+            let cmd = self.script.pop().unwrap_or_else(|| {
+                crate::aria::encode(if push { "VEL 300" } else { "VEL 0" }).unwrap()
+            });
+            out[..cmd.len()].copy_from_slice(&cmd);
+            cmd.len()
+        }
+        fn phase(&self) -> Phase {
+            Phase::Driving
+        }
+        fn poll_at(&self) -> Instant {
+            Instant::from_millis(self.next_ms)
+        }
+    }
+
+    /// Two robots that drive into each other, stop and push again are in one contact each
+    /// for as long as they stay touching: each push against the other is not a new contact.
+    #[test]
+    fn robots_pressed_together_are_in_one_contact() {
+        let s = crate::scenario::circle_swap(2, 1.5, 30.0);
+        let mut sim = Sim::new(s, 1).unwrap();
+        for i in 0..2 {
+            sim.replace_brain(i, Box::new(Pusher::new()));
+        }
+        while sim.now_ms < 40_000 {
+            sim.step();
+        }
+        // They met: pressed together for most of the run, and stalled.
+        assert!(
+            sim.min_robot_clearance_m < 0.005,
+            "{}",
+            sim.min_robot_clearance_m
+        );
+        assert!(sim.robots.iter().all(|r| r.in_contact));
+        assert_eq!(sim.collisions, 2, "one contact each");
+        assert!(sim.robots.iter().all(|r| r.contacts == 1));
     }
 
     /// Every pair the contact, sonar and radio code must consider is on the lists, step
