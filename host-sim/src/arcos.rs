@@ -97,6 +97,8 @@ pub struct SimPioneer {
     /// Odometry in the controller's frame: x, y mm (f64), θ rad.
     odo: (f64, f64, f64),
     noise: OdometryNoise,
+    /// sin and cos of the last odometry mid-step heading.
+    odo_trig: SinCos,
     rng: ChaCha8Rng,
     /// Blocked by contact during the last step.
     pub stalled: bool,
@@ -139,6 +141,7 @@ impl SimPioneer {
             last_packet: None,
             next_sip: Instant::ZERO,
             odo: (0.0, 0.0, 0.0),
+            odo_trig: SinCos::default(),
             noise,
             rng: rand::SeedableRng::seed_from_u64(seed),
             stalled: false,
@@ -507,10 +510,10 @@ impl SimPioneer {
         }
         dth += self.noise.drift_rad_per_m * ds.abs();
         let (x, y, th) = self.odo;
-        let mid = th + dth / 2.0;
+        let (sin_mid, cos_mid) = self.odo_trig.of(th + dth / 2.0);
         self.odo = (
-            x + ds * 1000.0 * mid.cos(),
-            y + ds * 1000.0 * mid.sin(),
+            x + ds * 1000.0 * cos_mid,
+            y + ds * 1000.0 * sin_mid,
             wrap(th + dth),
         );
     }
@@ -621,6 +624,39 @@ fn ramp(cur: f64, target: f64, acc: f64, dec: f64, dt: f64) -> f64 {
     }
 }
 
+/// `sin_cos` of the last angle asked for, kept: a robot driving straight (or standing)
+/// asks for the same heading step after step. The same numbers as calling `sin_cos`.
+#[derive(Debug, Clone, Copy)]
+pub struct SinCos {
+    arg_bits: u64,
+    sin: f64,
+    cos: f64,
+}
+
+impl Default for SinCos {
+    fn default() -> Self {
+        // NaN's sine and cosine are NaN: a right answer for the one input that matches.
+        SinCos {
+            arg_bits: f64::NAN.to_bits(),
+            sin: f64::NAN,
+            cos: f64::NAN,
+        }
+    }
+}
+
+impl SinCos {
+    /// (sin a, cos a).
+    #[inline]
+    pub fn of(&mut self, a: f64) -> (f64, f64) {
+        // Bit for bit: −0.0 is not 0.0 here (its sine is −0.0).
+        if a.to_bits() != self.arg_bits {
+            (self.sin, self.cos) = a.sin_cos();
+            self.arg_bits = a.to_bits();
+        }
+        (self.sin, self.cos)
+    }
+}
+
 /// Wrap an angle to (−π, π].
 pub fn wrap(a: f64) -> f64 {
     let t = std::f64::consts::TAU;
@@ -632,4 +668,35 @@ pub fn wrap(a: f64) -> f64 {
         a += t;
     }
     a
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn sin_cos_memo_gives_sin_cos_bit_for_bit() {
+        let mut memo = SinCos::default();
+        for a in [
+            0.0,
+            0.0,
+            -0.0,
+            1.0,
+            1.0,
+            -3.0,
+            f64::NAN,
+            2.5,
+            2.5,
+            -0.0,
+            0.0,
+        ] {
+            let (s, c) = memo.of(a);
+            let (ws, wc) = a.sin_cos();
+            assert_eq!(
+                (s.to_bits(), c.to_bits()),
+                (ws.to_bits(), wc.to_bits()),
+                "{a}"
+            );
+        }
+    }
 }

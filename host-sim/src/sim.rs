@@ -154,6 +154,8 @@ pub struct SimRobot {
     in_contact: bool,
     /// (sin, cos) of each sonar disc's heading on the robot.
     disc_turns: Vec<(f64, f64)>,
+    /// sin and cos of the last heading used (the mid-step one, or the sonar's).
+    trig: crate::arcos::SinCos,
     /// Hand mode: the hand distance L; the goal is then the hand point's.
     pub hand_m: Option<f64>,
 }
@@ -527,6 +529,7 @@ impl Sim {
                     .iter()
                     .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
                     .collect(),
+                trig: crate::arcos::SinCos::default(),
                 hand_m: scenario
                     .formation
                     .as_ref()
@@ -701,7 +704,7 @@ impl Sim {
                 let due = self.robots[i].pioneer.sonar_due(now);
                 if !due.is_empty() {
                     let th = self.robots[i].pose.2;
-                    let (sin_th, cos_th) = th.sin_cos();
+                    let (sin_th, cos_th) = self.robots[i].trig.of(th);
                     for &disc in due.iter() {
                         if let Some(mm) = self.sonar(i, disc, V2::new(cos_th, sin_th)) {
                             self.robots[i].pioneer.record_sonar(disc, mm);
@@ -942,10 +945,10 @@ impl Sim {
             let next = if v == 0.0 && w == 0.0 {
                 (x, y, crate::arcos::wrap(th))
             } else {
-                let mid = th + w * dt / 2.0;
+                let (sin_mid, cos_mid) = self.robots[i].trig.of(th + w * dt / 2.0);
                 (
-                    x + v * dt * mid.cos(),
-                    y + v * dt * mid.sin(),
+                    x + v * dt * cos_mid,
+                    y + v * dt * sin_mid,
                     crate::arcos::wrap(th + w * dt),
                 )
             };
