@@ -73,44 +73,49 @@ enum Rotate {
 }
 
 /// One simulated Pioneer controller.
+///
+/// `repr(C)` keeps the fields in this order: the ones every 10 ms step reads come first,
+/// together in a few cache lines (a thousand robots' controllers do not fit the L1
+/// cache, and each step visits them all); the buffers and the noise generator after.
 #[derive(Debug, Clone)]
+#[repr(C)]
 pub struct SimPioneer {
     /// The model it simulates.
     pub model: &'static RobotModel,
-    name: String,
-    state: ServerState,
-    rx: Receiver,
-    out: Vec<u8>,
+    /// Actual velocities, m/s and rad/s.
+    vel: f64,
+    rot_vel: f64,
     working: Working,
-    motors: bool,
-    sonar_on: bool,
     translate: Translate,
     rotate: Rotate,
     /// Independent-wheel targets (VEL2), m/s, when that family is active.
     wheels: Option<(f64, f64)>,
-    e_stop: bool,
-    /// Actual velocities, m/s and rad/s.
-    vel: f64,
-    rot_vel: f64,
     last_packet: Option<Instant>,
     next_sip: Instant,
+    next_fire: Instant,
     /// Odometry in the controller's frame: x, y mm (f64), θ rad.
     odo: (f64, f64, f64),
-    noise: OdometryNoise,
     /// sin and cos of the last odometry mid-step heading.
     odo_trig: SinCos,
-    rng: ChaCha8Rng,
+    noise: OdometryNoise,
+    out: Vec<u8>,
+    state: ServerState,
+    motors: bool,
+    sonar_on: bool,
+    e_stop: bool,
     /// Blocked by contact during the last step.
     pub stalled: bool,
     /// Sonar discs fitted (16, or 8 for a front ring only).
     pub sonar_count: usize,
-    next_fire: Instant,
     fire_index: usize,
     pending_sonar: Vec<SonarReading>,
     /// Bytes that did not form a valid packet.
     pub bad_frames: u32,
     /// Watchdog trips.
     pub watchdog_trips: u32,
+    name: String,
+    rx: Receiver,
+    rng: ChaCha8Rng,
 }
 
 /// SIP period.

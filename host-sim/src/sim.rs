@@ -127,37 +127,41 @@ pub struct Sample {
 }
 
 /// A robot in the simulation.
+///
+/// `repr(C)` keeps the fields in this order: what each step reads first, then the
+/// controller (whose own step state comes first), then what is read now and then.
+#[repr(C)]
 pub struct SimRobot {
-    /// Its id.
-    pub id: u8,
     /// Its model.
     pub model: &'static RobotModel,
-    /// The firmware.
-    pub brain: Box<dyn Brain>,
-    /// The simulated controller.
-    pub pioneer: SimPioneer,
     /// True pose: x, y m, heading rad.
     pub pose: (f64, f64, f64),
-    /// Start pose.
-    pub start: (f64, f64, f64),
+    /// sin and cos of the last heading used (the mid-step one, or the sonar's).
+    trig: crate::arcos::SinCos,
     /// The goal the report judges against (given, or the central consensus).
     pub goal: [f64; 2],
-    /// Samples.
-    pub trace: Vec<Sample>,
-    /// Distance driven, m.
-    pub path_m: f64,
+    /// Hand mode: the hand distance L; the goal is then the hand point's.
+    pub hand_m: Option<f64>,
     /// First time within the goal tolerance for good, s.
     pub reached_at: Option<f64>,
+    /// Distance driven, m.
+    pub path_m: f64,
+    /// The firmware.
+    pub brain: Box<dyn Brain>,
     /// Contacts this robot began.
     pub contacts: u32,
     /// In a contact: stalled against something, and not yet clear of it again.
     in_contact: bool,
+    /// Its id.
+    pub id: u8,
+    /// The simulated controller.
+    pub pioneer: SimPioneer,
     /// (sin, cos) of each sonar disc's heading on the robot.
     disc_turns: Vec<(f64, f64)>,
-    /// sin and cos of the last heading used (the mid-step one, or the sonar's).
-    trig: crate::arcos::SinCos,
-    /// Hand mode: the hand distance L; the goal is then the hand point's.
-    pub hand_m: Option<f64>,
+    /// Start pose.
+    pub start: (f64, f64, f64),
+    /// Samples.
+    pub trace: Vec<Sample>,
 }
 
 impl SimRobot {
@@ -699,7 +703,17 @@ impl Sim {
         }
         // 2. Pioneer physics, sonar, SIPs → firmware.
         self.physics(now, dt);
+        // (Arrival is judged on the pose after this step's motion, at the step's end.)
+        let t_s = (self.now_ms + STEP_MS) as f64 / 1000.0;
         for i in 0..self.robots.len() {
+            let r = &mut self.robots[i];
+            if r.far_from_goal() {
+                r.reached_at = None;
+            } else if r.goal_error_m() <= GOAL_TOL_M {
+                r.reached_at.get_or_insert(t_s);
+            } else {
+                r.reached_at = None;
+            }
             if self.robots[i].pioneer.sonar_pending(now) {
                 let due = self.robots[i].pioneer.sonar_due(now);
                 if !due.is_empty() {
@@ -757,28 +771,22 @@ impl Sim {
         }
         self.touched = touched;
         self.now_ms += STEP_MS;
-        let t_s = self.now_ms as f64 / 1000.0;
+        if !self.now_ms.is_multiple_of(SAMPLE_MS) {
+            return;
+        }
+        // Samples every 100 ms, with the phases after this step's radio deliveries.
         for r in &mut self.robots {
-            if r.far_from_goal() {
-                r.reached_at = None;
-            } else if r.goal_error_m() <= GOAL_TOL_M {
-                r.reached_at.get_or_insert(t_s);
-            } else {
-                r.reached_at = None;
-            }
-            if self.now_ms.is_multiple_of(SAMPLE_MS) {
-                let (v, w) = r.pioneer.velocity();
-                r.trace.push(Sample {
-                    t_s,
-                    x_m: r.pose.0,
-                    y_m: r.pose.1,
-                    th_rad: r.pose.2,
-                    v_m_s: v,
-                    w_rad_s: w,
-                    phase: r.brain.phase(),
-                    front: r.brain.front(),
-                });
-            }
+            let (v, w) = r.pioneer.velocity();
+            r.trace.push(Sample {
+                t_s,
+                x_m: r.pose.0,
+                y_m: r.pose.1,
+                th_rad: r.pose.2,
+                v_m_s: v,
+                w_rad_s: w,
+                phase: r.brain.phase(),
+                front: r.brain.front(),
+            });
         }
     }
 
@@ -1012,6 +1020,8 @@ impl Sim {
             proposals[i].blocked = hit;
         }
         self.scratch = near;
+        let mut releasing = std::mem::take(&mut self.scratch_robots);
+        releasing.clear();
         for (i, p) in proposals.iter_mut().enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];
@@ -1024,6 +1034,9 @@ impl Sim {
                 r.pioneer.stalled = true;
                 r.pioneer.integrate_odometry(0.0, 0.0, dt);
             } else {
+                if r.in_contact {
+                    releasing.push(i);
+                }
                 r.pioneer.stalled = false;
                 // The step's chord: (v dt cos, v dt sin) of the mid heading, |v| dt long.
                 r.path_m += (v * dt).abs();
@@ -1036,14 +1049,12 @@ impl Sim {
         }
         // A contact lasts until the robot is clear of everything by the release distance:
         // pushing again against what it touches is the same contact.
-        for (i, p) in proposals.iter().enumerate() {
-            if self.robots[i].in_contact
-                && !p.blocked
-                && self.clearance_within(i, CONTACT_RELEASE_M) > CONTACT_RELEASE_M
-            {
+        for &i in &releasing {
+            if self.clearance_within(i, CONTACT_RELEASE_M) > CONTACT_RELEASE_M {
                 self.robots[i].in_contact = false;
             }
         }
+        self.scratch_robots = releasing;
         proposals.clear();
         self.proposals = proposals;
     }
