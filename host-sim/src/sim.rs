@@ -126,6 +126,9 @@ pub struct Sample {
     pub front: f64,
 }
 
+/// (sin, cos) of each sonar disc's heading on a model, shared by the model's robots.
+type DiscTurns = std::rc::Rc<[(f64, f64)]>;
+
 /// A robot in the simulation.
 ///
 /// `repr(C)` keeps the fields in this order: what each step reads first, then the
@@ -156,8 +159,9 @@ pub struct SimRobot {
     pub id: u8,
     /// The simulated controller.
     pub pioneer: SimPioneer,
-    /// (sin, cos) of each sonar disc's heading on the robot.
-    disc_turns: Vec<(f64, f64)>,
+    /// (sin, cos) of each sonar disc's heading on the robot: one table per model, shared
+    /// by its robots (so a thousand robots' sonar reads one table, not a thousand).
+    disc_turns: DiscTurns,
     /// Start pose.
     pub start: (f64, f64, f64),
     /// Samples.
@@ -478,6 +482,7 @@ impl Sim {
         let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
         let c = &scenario.controller;
         let mut robots = Vec::new();
+        let mut disc_turns: Vec<(&'static RobotModel, DiscTurns)> = Vec::new();
         for (i, r) in scenario.robots.iter().enumerate() {
             let model = RobotModel::from_subtype(&r.model).ok_or("unknown model")?;
             let start = (r.start[0], r.start[1], deg(r.start[2]));
@@ -511,6 +516,19 @@ impl Sim {
                 random_frac: scenario.noise.odometry_frac,
                 drift_rad_per_m: scenario.noise.odometry_drift_rad_per_m,
             };
+            let mut turns_of = |model: &'static RobotModel| {
+                let known = disc_turns.iter().find(|(m, _)| std::ptr::eq(*m, model));
+                if let Some((_, t)) = known {
+                    return t.clone();
+                }
+                let t: DiscTurns = model
+                    .sonar
+                    .iter()
+                    .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
+                    .collect();
+                disc_turns.push((model, t.clone()));
+                t
+            };
             let mut pioneer = SimPioneer::new(model, &format!("robot{}", r.id), noise, rng.r#gen());
             if r.front_sonar_only {
                 pioneer.sonar_count = 8;
@@ -528,11 +546,7 @@ impl Sim {
                 reached_at: None,
                 contacts: 0,
                 in_contact: false,
-                disc_turns: model
-                    .sonar
-                    .iter()
-                    .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
-                    .collect(),
+                disc_turns: turns_of(model),
                 trig: crate::arcos::SinCos::default(),
                 hand_m: scenario
                     .formation
@@ -748,8 +762,12 @@ impl Sim {
                     let to = to as usize;
                     self.radio_delivered += 1;
                     self.robots[to].brain.handle_radio(now, &f.frame);
+                    // Listed once however many frames it hears: a deadline of zero means it
+                    // was called, and listed, already this step (or is polled every step).
+                    if self.due[to] != Instant::ZERO {
+                        touched.push(to);
+                    }
                     self.due[to] = Instant::ZERO;
-                    touched.push(to);
                 }
             }
         }
