@@ -262,7 +262,7 @@ pub struct Sim {
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
     scratch_copies: Vec<(u64, u32)>,
-    touched: Vec<usize>,
+    ticked: Vec<usize>,
 }
 
 /// The sonar's cone: 30° wide, echoes up to 5 m.
@@ -609,7 +609,7 @@ impl Sim {
             serial_out: Vec::new(),
             proposals: Vec::new(),
             scratch_copies: Vec::new(),
-            touched: Vec::new(),
+            ticked: Vec::new(),
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
@@ -695,16 +695,16 @@ impl Sim {
         let mut buf = [0u8; 512];
         // The neighbour lists hold for this whole step (it moves no one more than their margin).
         self.update_neighbours();
-        // The robots whose brains are called this step: only their phases can change.
-        let mut touched = std::mem::take(&mut self.touched);
-        touched.clear();
+        // The robots handed SIP bytes this step: a Node's control tick runs on a SIP, and
+        // only a control tick starts avoiding.
+        let mut ticked = std::mem::take(&mut self.ticked);
+        ticked.clear();
         // 1. Firmware → Pioneer, firmware → radio.
         for i in 0..self.robots.len() {
             // A node is polled only when its own deadline says so (or it was just fed).
             if now < self.due[i] {
                 continue;
             }
-            touched.push(i);
             let n = self.robots[i].brain.poll_aria(now, &mut buf);
             if n > 0 {
                 let bytes = self.serial(&buf[..n]);
@@ -746,7 +746,7 @@ impl Sim {
                 self.robots[i].pioneer.swap_output(&mut out);
                 let bytes = self.serial(&out);
                 self.robots[i].brain.handle_aria(now, &bytes);
-                touched.push(i);
+                ticked.push(i);
                 drop(bytes);
                 self.serial_out = out;
                 self.due[i] = Instant::ZERO;
@@ -762,19 +762,14 @@ impl Sim {
                     let to = to as usize;
                     self.radio_delivered += 1;
                     self.robots[to].brain.handle_radio(now, &f.frame);
-                    // Listed once however many frames it hears: a deadline of zero means it
-                    // was called, and listed, already this step (or is polled every step).
-                    if self.due[to] != Instant::ZERO {
-                        touched.push(to);
-                    }
                     self.due[to] = Instant::ZERO;
                 }
             }
         }
-        // 4. Book-keeping. A robot left alone this step is in the phase it was in at the
-        // last step, when no one was avoiding yet.
+        // 4. Book-keeping. A robot without a control tick this step is in the phase it was
+        // in at the last step, when no one was avoiding yet.
         if self.first_avoidance.is_none()
-            && touched
+            && ticked
                 .iter()
                 .any(|&i| self.robots[i].brain.phase() == Phase::Avoiding)
         {
@@ -787,7 +782,7 @@ impl Sim {
             }
             self.first_avoidance = Some((self.now_ms as f64 / 1000.0, d));
         }
-        self.touched = touched;
+        self.ticked = ticked;
         self.now_ms += STEP_MS;
         if !self.now_ms.is_multiple_of(SAMPLE_MS) {
             return;
