@@ -533,7 +533,8 @@ impl SimPioneer {
     /// Return the sonar discs due to fire at `now` (one per array every 40 ms). After a
     /// gap of more than eight cycles each disc is listed once: a second firing at the same
     /// pose would only replace the first reading.
-    pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<usize, 16> {
+    /// (Disc numbers as `u8`: the list is returned by value every few steps per robot.)
+    pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<u8, 16> {
         let mut due = heapless::Vec::new();
         if !self.sonar_pending(now) {
             return due;
@@ -543,7 +544,7 @@ impl SimPioneer {
             return due;
         }
         while now >= self.next_fire {
-            let disc = self.fire_index % 8;
+            let disc = (self.fire_index % 8) as u8;
             if !due.contains(&disc) {
                 let _ = due.push(disc);
                 if self.sonar_count > 8 {
@@ -557,12 +558,12 @@ impl SimPioneer {
     }
 
     /// Record the range a disc measured (mm).
-    pub fn record_sonar(&mut self, disc: usize, range_mm: u16) {
+    pub fn record_sonar(&mut self, disc: u8, range_mm: u16) {
         // A second reading of the same disc in one SIP replaces the first (ARIA ignores
         // the first of two anyway).
-        self.pending_sonar.retain(|r| usize::from(r.number) != disc);
+        self.pending_sonar.retain(|r| r.number != disc);
         self.pending_sonar.push(SonarReading {
-            number: disc as u8,
+            number: disc,
             range_mm,
         });
     }

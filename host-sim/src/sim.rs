@@ -734,7 +734,8 @@ impl Sim {
                     let th = self.robots[i].pose.2;
                     let (sin_th, cos_th) = self.robots[i].trig.of(th);
                     for &disc in due.iter() {
-                        if let Some(mm) = self.sonar(i, disc, V2::new(cos_th, sin_th)) {
+                        if let Some(mm) = self.sonar(i, usize::from(disc), V2::new(cos_th, sin_th))
+                        {
                             self.robots[i].pioneer.record_sonar(disc, mm);
                         }
                     }
