@@ -86,6 +86,8 @@ pub struct SimPioneer {
     vel: f64,
     rot_vel: f64,
     working: Working,
+    /// The model's top speeds, m/s and rad/s ([`SimPioneer::tops_of`]).
+    tops: (f64, f64),
     translate: Translate,
     rotate: Rotate,
     /// Independent-wheel targets (VEL2), m/s, when that family is active.
@@ -135,6 +137,7 @@ impl SimPioneer {
             rx: Receiver::new(),
             out: Vec::new(),
             working: Self::defaults(model),
+            tops: Self::tops_of(model),
             motors: false,
             sonar_on: false,
             translate: Translate::Vel(0.0),
@@ -303,8 +306,8 @@ impl SimPioneer {
         }
     }
 
-    fn tops(&self) -> (f64, f64) {
-        let l = self.model.limits;
+    fn tops_of(model: &RobotModel) -> (f64, f64) {
+        let l = model.limits;
         (
             f64::from(l.trans_vel_top_mm_s) / 1000.0,
             f64::from(l.rot_vel_top_deg_s).to_radians(),
@@ -312,7 +315,7 @@ impl SimPioneer {
     }
 
     fn on_command(&mut self, cmd: Command<'_>) {
-        let (vtop, wtop) = self.tops();
+        let (vtop, wtop) = self.tops;
         let l = self.model.limits;
         let acc_top = f64::from(l.trans_acc_top_mm_s2) / 1000.0;
         let rot_acc_top = f64::from(l.rot_acc_top_deg_s2).to_radians();
@@ -448,7 +451,7 @@ impl SimPioneer {
         if watchdog && (self.vel != 0.0 || self.rot_vel != 0.0) && !self.e_stop {
             self.watchdog_trips += 1;
         }
-        let (vtop, wtop) = self.tops();
+        let (vtop, wtop) = self.tops;
         let (mut v_target, mut w_target) = if !open || !self.motors || watchdog {
             (0.0, 0.0)
         } else if let Some((l, r)) = self.wheels {
