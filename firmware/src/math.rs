@@ -264,6 +264,7 @@ fn mul_halves(a: i32, b: i32) -> i64 {
     let cross = i64::from(ah * bl as i32) + i64::from(al as i32 * bh);
     (i64::from(ah * bh) << FRAC) + cross + i64::from(low)
 }
+
 impl Div for Fx {
     type Output = Fx;
     fn div(self, o: Fx) -> Fx {

@@ -535,8 +535,8 @@ impl SimPioneer {
 
     /// Return the sonar discs due to fire at `now` (one per array every 40 ms). After a
     /// gap of more than eight cycles each disc is listed once: a second firing at the same
-    /// pose would only replace the first reading.
-    /// (Disc numbers as `u8`: the list is returned by value every few steps per robot.)
+    /// pose would only replace the first reading. The disc numbers are `u8`s: the list is
+    /// returned by value every few steps per robot.
     pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<u8, 16> {
         let mut due = heapless::Vec::new();
         if !self.sonar_pending(now) {
