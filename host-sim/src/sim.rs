@@ -355,6 +355,18 @@ fn within((dx, dy): (f64, f64), range: f64) -> bool {
     }
 }
 
+/// `q.ceil().max(0.0) as u64` without a call to `ceil` (one per copy of every frame): the
+/// truncation, plus one if that was below `q` (0 for NaN, saturating above `u64::MAX`).
+#[inline]
+fn ceil_u64(q: f64) -> u64 {
+    let t = q as u64;
+    if (t as f64) < q {
+        t.saturating_add(1)
+    } else {
+        t
+    }
+}
+
 /// (cos, sin) of −15°, −12.5°, …, +15°: the sonar's rays (every 5°) and the points along
 /// its arc turn the disc's axis by these.
 const ROT: [(f64, f64); 13] = [
@@ -816,7 +828,7 @@ impl Sim {
             cfg.latency_ms,
         );
         let arrival = |now_ms: u64, jitter: f64| {
-            now_ms + ((latency_ms + jitter) / STEP_MS as f64).ceil().max(1.0) as u64 * STEP_MS
+            now_ms + ceil_u64((latency_ms + jitter) / STEP_MS as f64).max(1) * STEP_MS
         };
         let steady_at_ms = arrival(self.now_ms, 0.0);
         let p = self.robots[from].pose;
@@ -1201,6 +1213,32 @@ impl Sim {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn ceil_u64_is_ceil() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut qs = vec![
+            0.0,
+            -0.0,
+            1.0,
+            1.0 - 1e-16,
+            1.0 + 1e-15,
+            2.0,
+            1e15 + 0.5,
+            -3.5,
+            1e30,
+        ];
+        for _ in 0..10_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            qs.push((x >> 11) as f64 / (1u64 << 53) as f64 * 40.0);
+        }
+        for q in qs {
+            assert_eq!(ceil_u64(q), q.ceil().max(0.0) as u64, "{q}");
+        }
+        assert_eq!(ceil_u64(f64::NAN), 0);
+    }
 
     #[test]
     fn within_agrees_with_hypot() {
