@@ -303,18 +303,6 @@ fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
     s.is_finite() && dx * dx + dy * dy > s * s
 }
 
-/// [`clearance`] with the commonest case, two discs (P3-DX footprints), inline: the same
-/// numbers without the call.
-#[inline]
-fn clearance_of(s: &Shape, t: &Shape) -> f64 {
-    match (s, t) {
-        (Shape::Circle { c: a, r: ra }, Shape::Circle { c: b, r: rb }) => {
-            (a.x - b.x).hypot(a.y - b.y) - ra - rb
-        }
-        _ => clearance(s, t),
-    }
-}
-
 /// A contact ends when the robot is this far clear of everything it touched (more than two
 /// steps' travel at top speed): until then, stalling again is the same contact.
 pub const CONTACT_RELEASE_M: f64 = 0.01;
@@ -494,7 +482,21 @@ impl Sim {
         let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
         let c = &scenario.controller;
         let mut robots = Vec::new();
+        // One sonar turn table per model, shared by its robots.
         let mut disc_turns: Vec<(&'static RobotModel, DiscTurns)> = Vec::new();
+        let mut turns_of = |model: &'static RobotModel| {
+            let known = disc_turns.iter().find(|(m, _)| std::ptr::eq(*m, model));
+            if let Some((_, t)) = known {
+                return t.clone();
+            }
+            let t: DiscTurns = model
+                .sonar
+                .iter()
+                .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
+                .collect();
+            disc_turns.push((model, t.clone()));
+            t
+        };
         for (i, r) in scenario.robots.iter().enumerate() {
             let model = RobotModel::from_subtype(&r.model).ok_or("unknown model")?;
             let start = (r.start[0], r.start[1], deg(r.start[2]));
@@ -527,19 +529,6 @@ impl Sim {
             let noise = OdometryNoise {
                 random_frac: scenario.noise.odometry_frac,
                 drift_rad_per_m: scenario.noise.odometry_drift_rad_per_m,
-            };
-            let mut turns_of = |model: &'static RobotModel| {
-                let known = disc_turns.iter().find(|(m, _)| std::ptr::eq(*m, model));
-                if let Some((_, t)) = known {
-                    return t.clone();
-                }
-                let t: DiscTurns = model
-                    .sonar
-                    .iter()
-                    .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
-                    .collect();
-                disc_turns.push((model, t.clone()));
-                t
             };
             let mut pioneer = SimPioneer::new(model, &format!("robot{}", r.id), noise, rng.r#gen());
             if r.front_sonar_only {
@@ -1033,12 +1022,12 @@ impl Sim {
                 if j > i && !apart(self.bounds[i], other_now_bound, self.min_robot_clearance_m) {
                     self.min_robot_clearance_m = self
                         .min_robot_clearance_m
-                        .min(clearance_of(&self.shapes[i], other_now));
+                        .min(clearance(&self.shapes[i], other_now));
                 }
                 if apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0) {
                     continue;
                 }
-                let d = clearance_of(shape, other_now).min(clearance_of(shape, other_next));
+                let d = clearance(shape, other_now).min(clearance(shape, other_next));
                 if d <= 0.0 {
                     hit = true;
                 }
@@ -1093,7 +1082,7 @@ impl Sim {
         for &j in &self.neighbours.contact[i] {
             let j = j as usize;
             if !apart(bound, self.bounds[j], reach) {
-                d = d.min(clearance_of(shape, &self.shapes[j]));
+                d = d.min(clearance(shape, &self.shapes[j]));
             }
         }
         if !self.obstacles.is_empty() {

@@ -231,12 +231,22 @@ fn segment_segment(a: V2, b: V2, c: V2, d: V2) -> f64 {
 }
 
 /// Signed distance between two shapes: the gap, or minus an estimate of the
-/// penetration when they overlap.
+/// penetration when they overlap. Inline for two discs (P3-DX footprints, the commonest
+/// pair a step measures); a polygon goes to [`clearance_with_polygon`].
+#[inline]
 pub fn clearance(s: &Shape, t: &Shape) -> f64 {
     match (s, t) {
         (Shape::Circle { c: a, r: ra }, Shape::Circle { c: b, r: rb }) => {
             a.sub(*b).norm() - ra - rb
         }
+        _ => clearance_with_polygon(s, t),
+    }
+}
+
+/// [`clearance`] where at least one shape is a polygon.
+fn clearance_with_polygon(s: &Shape, t: &Shape) -> f64 {
+    match (s, t) {
+        (Shape::Circle { .. }, Shape::Circle { .. }) => clearance(s, t),
         (Shape::Circle { c, r }, p @ Shape::Poly(_))
         | (p @ Shape::Poly(_), Shape::Circle { c, r }) => {
             let d = p
