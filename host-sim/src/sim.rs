@@ -1092,7 +1092,7 @@ impl Sim {
                 .query(bound.0, bound.1 + reach + 0.1, &mut near);
             for &o in &near {
                 if !apart(bound, self.obstacle_bounds[o], reach) {
-                    d = d.min(clearance(&self.shapes[i], &self.obstacles[o]));
+                    d = d.min(clearance(shape, &self.obstacles[o]));
                 }
             }
             self.scratch = near;
