@@ -232,7 +232,7 @@ fn segment_segment(a: V2, b: V2, c: V2, d: V2) -> f64 {
 
 /// Signed distance between two shapes: the gap, or minus an estimate of the
 /// penetration when they overlap. Inline for two discs (P3-DX footprints, the commonest
-/// pair a step measures); a polygon goes to [`clearance_with_polygon`].
+/// pair a step measures); shapes with a polygon go to a separate, outlined function.
 #[inline]
 pub fn clearance(s: &Shape, t: &Shape) -> f64 {
     match (s, t) {
