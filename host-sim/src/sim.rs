@@ -775,13 +775,10 @@ impl Sim {
                 .iter()
                 .any(|&i| self.robots[i].brain.phase() == Phase::Avoiding)
         {
-            let mut d = f64::INFINITY;
-            for a in 0..self.robots.len() {
-                for b in a + 1..self.robots.len() {
-                    let (p, q) = (self.robots[a].pose, self.robots[b].pose);
-                    d = d.min((p.0 - q.0).hypot(p.1 - q.1));
-                }
-            }
+            let centres: Vec<(f64, f64)> =
+                self.robots.iter().map(|r| (r.pose.0, r.pose.1)).collect();
+            // Something seen by sonar is within its reach: start with cells that wide.
+            let d = crate::world::closest_pair_m(&centres, SONAR_REACH_M);
             self.first_avoidance = Some((self.now_ms as f64 / 1000.0, d));
         }
         self.ticked = ticked;

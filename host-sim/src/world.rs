@@ -439,9 +439,132 @@ impl Grid {
     }
 }
 
+/// The smallest distance between any two of `points` (`hypot` of their differences), or
+/// infinity for fewer than two, without looking at every pair: the points are hashed into
+/// square cells, and only pairs in neighbouring cells are measured. A closest pair no
+/// farther apart than a cell is always in neighbouring cells, so a minimum found within
+/// a cell's width (less a margin for the cell keys' rounding) is the answer; otherwise
+/// the cells double and the search repeats. The result is exactly that of the all-pairs
+/// minimum.
+pub fn closest_pair_m(points: &[(f64, f64)], first_cell_m: f64) -> f64 {
+    let finite = points.iter().all(|p| p.0.is_finite() && p.1.is_finite());
+    if points.len() < 2 || !finite || first_cell_m.is_nan() || first_cell_m <= 0.0 {
+        return all_pairs_min(points);
+    }
+    let (mut lo, mut hi) = (
+        (f64::INFINITY, f64::INFINITY),
+        (f64::NEG_INFINITY, f64::NEG_INFINITY),
+    );
+    for p in points {
+        lo = (lo.0.min(p.0), lo.1.min(p.1));
+        hi = (hi.0.max(p.0), hi.1.max(p.1));
+    }
+    let span = (hi.0 - lo.0).max(hi.1 - lo.1);
+    let mut cell = first_cell_m;
+    let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+    loop {
+        // One cell over everything: every pair is a neighbour pair anyway.
+        if cell >= span || !cell.is_finite() {
+            return all_pairs_min(points);
+        }
+        cells.values_mut().for_each(Vec::clear);
+        let key = |p: (f64, f64)| {
+            (
+                ((p.0 - lo.0) / cell).floor() as i64,
+                ((p.1 - lo.1) / cell).floor() as i64,
+            )
+        };
+        for (i, &p) in points.iter().enumerate() {
+            cells.entry(key(p)).or_default().push(i);
+        }
+        let mut d = f64::INFINITY;
+        for (i, &p) in points.iter().enumerate() {
+            let (kx, ky) = key(p);
+            for gx in kx - 1..=kx + 1 {
+                for gy in ky - 1..=ky + 1 {
+                    let Some(cell) = cells.get(&(gx, gy)) else {
+                        continue;
+                    };
+                    for &j in cell.iter().filter(|&&j| j > i) {
+                        let q = points[j];
+                        d = d.min((p.0 - q.0).hypot(p.1 - q.1));
+                    }
+                }
+            }
+        }
+        if d <= cell * (1.0 - 1e-6) {
+            return d;
+        }
+        cell *= 2.0;
+    }
+}
+
+fn all_pairs_min(points: &[(f64, f64)]) -> f64 {
+    let mut d = f64::INFINITY;
+    for (a, p) in points.iter().enumerate() {
+        for q in &points[a + 1..] {
+            d = d.min((p.0 - q.0).hypot(p.1 - q.1));
+        }
+    }
+    d
+}
+
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn closest_pair_is_the_all_pairs_minimum() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut sets: Vec<Vec<(f64, f64)>> = vec![
+            vec![],
+            vec![(1.0, 2.0)],
+            vec![(0.0, 0.0), (3.0, 4.0)],
+            vec![(1.0, 1.0), (1.0, 1.0), (50.0, 50.0)],
+            // On cell boundaries, and far apart (cells must double many times).
+            vec![(0.0, 0.0), (6.0, 0.0), (12.0, 0.0), (1000.0, -1000.0)],
+            (0..40)
+                .map(|i| (i as f64 * 97.0, -(i as f64) * 31.0))
+                .collect(),
+            // With 1 m cells the closest pair (1.02 m) sits two cells apart, and a
+            // farther one (2.81 m) in neighbouring cells: 2.81 is not the answer.
+            vec![(0.0, 0.0), (1.99, 1.99), (10.99, 0.0), (12.01, 0.0)],
+        ];
+        for n in [3, 10, 100, 400] {
+            for spread in [0.5, 5.0, 50.0, 5000.0] {
+                sets.push(
+                    (0..n)
+                        .map(|_| {
+                            (
+                                rng.gen_range(-spread..spread),
+                                rng.gen_range(-spread..spread),
+                            )
+                        })
+                        .collect(),
+                );
+            }
+        }
+        // A ring, as in a circle swap.
+        sets.push(
+            (0..300)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / 300.0;
+                    (60.0 * a.cos(), 60.0 * a.sin())
+                })
+                .collect(),
+        );
+        for pts in &sets {
+            for first in [0.01, 1.0, 6.0, 1e9] {
+                assert_eq!(
+                    closest_pair_m(pts, first).to_bits(),
+                    all_pairs_min(pts).to_bits(),
+                    "{} points, first cell {first}",
+                    pts.len()
+                );
+            }
+        }
+    }
 
     #[test]
     fn grid_clear_forgets_every_item_and_queries_find_the_new_ones() {
