@@ -237,7 +237,10 @@ fn segment_segment(a: V2, b: V2, c: V2, d: V2) -> f64 {
 pub fn clearance(s: &Shape, t: &Shape) -> f64 {
     match (s, t) {
         (Shape::Circle { c: a, r: ra }, Shape::Circle { c: b, r: rb }) => {
-            a.sub(*b).norm() - ra - rb
+            // √(dx² + dy²), not `hypot`: no overflow can happen at metres, and the
+            // square root is one instruction where `hypot` is a libm call.
+            let d = a.sub(*b);
+            d.dot(d).sqrt() - ra - rb
         }
         _ => clearance_with_polygon(s, t),
     }
