@@ -130,7 +130,7 @@ impl<'a> PacketWriter<'a> {
             len: 0,
             overflow: false,
         };
-        w.put_slice(&SYNC);
+        w.put_array(SYNC);
         w.put_u8(0); // COUNT, filled by finish()
         w.put_u8(id);
         w
@@ -138,27 +138,43 @@ impl<'a> PacketWriter<'a> {
 
     /// Append one byte.
     pub fn put_u8(&mut self, v: u8) {
-        self.put_slice(&[v]);
+        self.put_array([v]);
     }
 
     /// Append a signed byte.
     pub fn put_i8(&mut self, v: i8) {
-        self.put_slice(&v.to_le_bytes());
+        self.put_array(v.to_le_bytes());
     }
 
     /// Append a little-endian u16.
     pub fn put_u16(&mut self, v: u16) {
-        self.put_slice(&v.to_le_bytes());
+        self.put_array(v.to_le_bytes());
     }
 
     /// Append a little-endian i16.
     pub fn put_i16(&mut self, v: i16) {
-        self.put_slice(&v.to_le_bytes());
+        self.put_array(v.to_le_bytes());
     }
 
     /// Append a little-endian u32.
     pub fn put_u32(&mut self, v: u32) {
-        self.put_slice(&v.to_le_bytes());
+        self.put_array(v.to_le_bytes());
+    }
+
+    /// Append a fixed number of bytes: [`Self::put_slice`] as a store or two, without a
+    /// copy loop. Out of line on the Cortex-M parts, where a call is smaller than the
+    /// stores inlined at every field.
+    #[cfg_attr(target_os = "none", inline(never))]
+    pub fn put_array<const N: usize>(&mut self, s: [u8; N]) {
+        match self
+            .buf
+            .get_mut(self.len..)
+            .and_then(<[u8]>::first_chunk_mut::<N>)
+        {
+            Some(dst) if !self.overflow => *dst = s,
+            _ => self.overflow = true,
+        }
+        self.len = self.len.saturating_add(N);
     }
 
     /// Append raw bytes. Once the buffer is full, nothing more is written and
@@ -192,7 +208,7 @@ impl<'a> PacketWriter<'a> {
             return Err(Error::Exhausted);
         }
         let chk = checksum(self.buf.get(field::ID..self.len).ok_or(Error::Exhausted)?);
-        self.put_slice(&chk.to_be_bytes());
+        self.put_array(chk.to_be_bytes());
         // total <= MAX_EMIT_LEN < 256, so COUNT fits one byte.
         *self.buf.get_mut(field::COUNT).ok_or(Error::Exhausted)? = (total - HEADER_LEN) as u8;
         Ok(total)

@@ -375,7 +375,7 @@ impl SipTail {
 
     fn emit(&self, w: &mut PacketWriter<'_>) {
         let Some(io) = self.io else { return };
-        w.put_slice(&[io.grip_state, io.anport, io.analog, io.digin, io.digout]);
+        w.put_array([io.grip_state, io.anport, io.analog, io.digin, io.digout]);
         let Some(v) = self.battery_x10_dv else { return };
         w.put_u16(v);
         let Some(v) = self.charge_stage else { return };
@@ -583,7 +583,7 @@ impl<'a> Config<'a> {
             w.put_u16(v);
         }
         w.put_cstr(self.name);
-        w.put_slice(&[self.sip_cycle_ms, self.host_baud, self.aux1_baud]);
+        w.put_array([self.sip_cycle_ms, self.host_baud, self.aux1_baud]);
         w.put_u16(self.has_gripper);
         w.put_u16(self.front_sonar);
         w.put_u8(self.rear_sonar);
@@ -611,7 +611,7 @@ impl<'a> Config<'a> {
         ] {
             w.put_u16(v);
         }
-        w.put_slice(&[
+        w.put_array([
             self.front_bumps,
             self.rear_bumps,
             self.charger,
@@ -620,7 +620,7 @@ impl<'a> Config<'a> {
             self.has_gyro,
         ]);
         w.put_i16(self.drift_factor);
-        w.put_slice(&[self.aux2_baud, self.aux3_baud]);
+        w.put_array([self.aux2_baud, self.aux3_baud]);
         w.put_u16(self.ticks_mm);
         w.put_u16(self.shutdown_volts_dv);
         w.put_cstr(self.firmware_version);
