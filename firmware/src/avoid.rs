@@ -421,12 +421,19 @@ impl<R: Real> Avoider<R> {
                 let px = d.x + r * d.cos;
                 let py = d.y + r * d.sin;
                 let dist = px.hypot(py);
-                let (ux, uy) = if dist > R::ZERO {
-                    (px / dist, py / dist)
+                // A disc body is as far out on every bearing: no bearing (and no two
+                // divisions) needed.
+                let body = if self.rect {
+                    let (ux, uy) = if dist > R::ZERO {
+                        (px / dist, py / dist)
+                    } else {
+                        (R::ONE, R::ZERO)
+                    };
+                    self.footprint_m(ux, uy)
                 } else {
-                    (R::ONE, R::ZERO)
+                    self.half_width_m
                 };
-                let gap = dist - self.footprint_m(ux, uy);
+                let gap = dist - body;
                 m = m.max(ramp_inv(gap, c.side_inner_m, self.inv_side));
             }
             m
