@@ -276,6 +276,13 @@ const SONAR_REACH_M: f64 = 5.0;
 /// `along = (c − o)·axis`: `along ≥ cos h · √(d² − r²) − sin h · r`.
 fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
     let (vx, vy) = (c.x - o.x, c.y - o.y);
+    let along = vx * axis.x + vy * axis.y;
+    // Half of the neighbours are behind the sensor: tell them first, from `along` alone.
+    // (With the apex inside the disc, |along| <= |c − o| <= r up to rounding, far inside
+    // the 1e-9 margin, so this answers as the full test below does.)
+    if along < -r - 1e-9 {
+        return false;
+    }
     let d2 = vx * vx + vy * vy;
     let reach = SONAR_REACH_M + r + 1e-6;
     if d2 > reach * reach {
@@ -284,7 +291,6 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
     if d2 <= r * r {
         return true;
     }
-    let along = vx * axis.x + vy * axis.y;
     // Behind the apex by more than the radius: every point of the disc is more than 90°
     // off the axis, far outside the cone.
     if along < -r {
@@ -1239,6 +1245,57 @@ mod test {
             let (fx, fy) = (rng.gen_range(-30.0..30.0), rng.gen_range(-30.0..30.0));
             assert_eq!(within((fx, fy), range), fx.hypot(fy) <= range);
         }
+    }
+
+    #[test]
+    fn in_cone_keeps_every_disc_a_ray_of_the_cone_can_reach() {
+        // The cone filter may keep too much, never too little: any disc that one of 241
+        // rays across the 30° cone meets within the 5 m reach is kept. Discs are placed
+        // all around the apex, near the cone's edges, behind it, and over the apex.
+        let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(11);
+        let (mut kept, mut hit) = (0, 0);
+        for k in 0..100_000 {
+            let o = V2::new(rng.gen_range(-3.0..3.0), rng.gen_range(-3.0..3.0));
+            let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let axis = V2::new(a.cos(), a.sin());
+            let r = if k % 2 == 0 {
+                0.26
+            } else {
+                rng.gen_range(0.01..3.0)
+            };
+            let (dist, bearing) = if k % 3 == 0 {
+                // Near a cone edge, at about the reach.
+                let side = if k % 6 == 0 { 1.0 } else { -1.0 };
+                (
+                    rng.gen_range(0.0..SONAR_REACH_M + r + 0.1),
+                    side * (SONAR_HALF_CONE_RAD + rng.gen_range(-0.05..0.3)),
+                )
+            } else {
+                (
+                    rng.gen_range(0.0..8.0),
+                    rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI),
+                )
+            };
+            let c = V2::new(
+                o.x + dist * (a + bearing).cos(),
+                o.y + dist * (a + bearing).sin(),
+            );
+            let disc = Shape::Circle { c, r };
+            let reached = (0..=240).any(|i| {
+                let t = a + SONAR_HALF_CONE_RAD * (f64::from(i) / 120.0 - 1.0);
+                disc.ray(o, V2::new(t.cos(), t.sin()))
+                    .is_some_and(|d| d <= SONAR_REACH_M)
+            });
+            let keep = in_cone(o, axis, c, r);
+            assert!(
+                keep || !reached,
+                "dropped a disc in reach: {o:?} {axis:?} {c:?} {r}"
+            );
+            kept += usize::from(keep);
+            hit += usize::from(reached);
+        }
+        // And it does filter: far fewer kept than placed.
+        assert!(kept < 60_000 && hit > 10_000, "kept {kept}, reached {hit}");
     }
 
     /// A brain that opens the Pioneer, enables the motors and then says `VEL 300` for half
