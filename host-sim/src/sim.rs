@@ -361,6 +361,22 @@ fn ceil_u64(q: f64) -> u64 {
     }
 }
 
+/// A copy of a frame arrives `ceil((latency + jitter) / step)` steps after it was sent (at
+/// least one), its jitter drawn uniformly from [0, `jitter_ms`). When every jitter in
+/// there above 0 gives the same step count, as the default 10 ms latency and 10 ms jitter
+/// do (always two steps), return it: then no jitter need be drawn. Only a jitter small
+/// enough to vanish when added to the latency (odds below 1e-12) could have told otherwise.
+fn fixed_jitter_steps(latency_ms: f64, jitter_ms: f64) -> Option<u64> {
+    if !(jitter_ms > 0.0 && latency_ms >= 0.0 && (latency_ms + jitter_ms).is_finite()) {
+        return None;
+    }
+    let step = STEP_MS as f64;
+    // The counts just above no jitter and just below the most: floor(q) + 1 and ceil(q).
+    let first = (latency_ms / step) as u64 + 1;
+    let last = ceil_u64((latency_ms + jitter_ms) / step);
+    (first == last).then_some(last)
+}
+
 /// (cos, sin) of −15°, −12.5°, …, +15°: the sonar's rays (every 5°) and the points along
 /// its arc turn the disc's axis by these.
 const ROT: [(f64, f64); 13] = [
@@ -823,6 +839,8 @@ impl Sim {
             now_ms + ceil_u64((latency_ms + jitter) / STEP_MS as f64).max(1) * STEP_MS
         };
         let steady_at_ms = arrival(self.now_ms, 0.0);
+        let jitter_at_ms =
+            fixed_jitter_steps(latency_ms, jitter_ms).map(|k| self.now_ms + k * STEP_MS);
         let p = self.robots[from].pose;
         let mut copies_out = std::mem::take(&mut self.scratch_copies);
         // With a range, only robots on the neighbour list can be near enough.
@@ -854,7 +872,9 @@ impl Sim {
                 1
             };
             for _ in 0..copies {
-                let at_ms = if jitter_ms > 0.0 {
+                let at_ms = if let Some(at_ms) = jitter_at_ms {
+                    at_ms
+                } else if jitter_ms > 0.0 {
                     let jitter = self.rng.gen_range(0.0..jitter_ms);
                     arrival(self.now_ms, jitter)
                 } else {
@@ -1245,6 +1265,41 @@ mod test {
             let (fx, fy) = (rng.gen_range(-30.0..30.0), rng.gen_range(-30.0..30.0));
             assert_eq!(within((fx, fy), range), fx.hypot(fy) <= range);
         }
+    }
+
+    #[test]
+    fn a_fixed_jitter_step_count_is_the_one_every_draw_gives() {
+        let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(3);
+        assert_eq!(fixed_jitter_steps(10.0, 10.0), Some(2));
+        assert_eq!(fixed_jitter_steps(0.0, 10.0), Some(1));
+        assert_eq!(fixed_jitter_steps(3.0, 4.0), Some(1));
+        assert_eq!(fixed_jitter_steps(10.0, 30.0), None);
+        assert_eq!(fixed_jitter_steps(5.0, 10.0), None);
+        assert_eq!(fixed_jitter_steps(10.0, 0.0), None);
+        let mut fixed = 0;
+        for _ in 0..20_000 {
+            let latency = if rng.gen_bool(0.5) {
+                f64::from(rng.gen_range(0..20u32)) * 5.0
+            } else {
+                rng.gen_range(0.0..100.0)
+            };
+            let jitter = if rng.gen_bool(0.5) {
+                f64::from(rng.gen_range(1..10u32)) * 2.5
+            } else {
+                rng.gen_range(1e-3..30.0)
+            };
+            let draws: Vec<u64> = (0..200)
+                .map(|_| {
+                    let j = rng.gen_range(1e-9..jitter);
+                    ceil_u64((latency + j) / STEP_MS as f64).max(1)
+                })
+                .collect();
+            if let Some(k) = fixed_jitter_steps(latency, jitter) {
+                fixed += 1;
+                assert!(draws.iter().all(|&d| d == k), "{latency} + {jitter}: {k}");
+            }
+        }
+        assert!(fixed > 2_000, "only {fixed} fixed");
     }
 
     #[test]
