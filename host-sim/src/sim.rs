@@ -203,6 +203,9 @@ struct Proposal {
     w_wheels: f64,
     shape: Shape,
     bound: (V2, f64),
+    /// How far the bounding circle reaches out beyond the current one: centre moved plus
+    /// radius grown (with a margin for rounding).
+    swept: f64,
     /// It would touch something: it stays where it is.
     blocked: bool,
 }
@@ -1004,12 +1007,16 @@ impl Sim {
                 self.shape_of(i, next)
             };
             let bound = shape.bound();
+            let now_bound = self.bounds[i];
+            let (dx, dy) = (bound.0.x - now_bound.0.x, bound.0.y - now_bound.0.y);
+            let swept = (dx * dx + dy * dy).sqrt() + (bound.1 - now_bound.1).abs() + 1e-7;
             proposals.push(Proposal {
                 pose: next,
                 v,
                 w_wheels,
                 shape,
                 bound,
+                swept,
                 blocked: false,
             });
         }
@@ -1047,7 +1054,11 @@ impl Sim {
                         .min_robot_clearance_m
                         .min(clearance(&self.shapes[i], other_now));
                 }
-                if apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0) {
+                // Farther from the other's current bound than its move this step: apart
+                // from both of its bounds, in one test.
+                if apart((c, r), other_now_bound, proposals[j].swept)
+                    || apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0)
+                {
                     continue;
                 }
                 let d = clearance(shape, other_now).min(clearance(shape, other_next));
