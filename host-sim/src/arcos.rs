@@ -571,11 +571,18 @@ impl SimPioneer {
         });
     }
 
-    /// Emit a SIP if one is due.
+    /// Emit a SIP if one is due. (Asked every step, due every tenth: the test is inline,
+    /// the SIP is built out of line.)
+    #[inline]
     pub fn poll_sip(&mut self, now: Instant) {
         if self.state != ServerState::Open || now < self.next_sip {
             return;
         }
+        self.send_sip(now);
+    }
+
+    #[inline(never)]
+    fn send_sip(&mut self, now: Instant) {
         self.next_sip = self.next_sip + SIP_CYCLE;
         if self.next_sip <= now {
             self.next_sip = now + SIP_CYCLE;
