@@ -309,7 +309,8 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
 fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
     let s = m.max(0.0) + a.1 + b.1 + 1e-9;
     let (dx, dy) = (a.0.x - b.0.x, a.0.y - b.0.y);
-    s.is_finite() && dx * dx + dy * dy > s * s
+    // An infinite (or NaN) `s` gives false here as it is: no pair is that far apart.
+    dx * dx + dy * dy > s * s
 }
 
 /// A contact ends when the robot is this far clear of everything it touched (more than two
@@ -1276,6 +1277,17 @@ mod test {
             let (fx, fy) = (rng.gen_range(-30.0..30.0), rng.gen_range(-30.0..30.0));
             assert_eq!(within((fx, fy), range), fx.hypot(fy) <= range);
         }
+    }
+
+    #[test]
+    fn apart_only_for_bounds_surely_farther_than_the_margin() {
+        let a = (V2::new(0.0, 0.0), 0.25);
+        let b = (V2::new(1.0, 0.0), 0.25);
+        assert!(apart(a, b, 0.0) && apart(a, b, 0.49) && !apart(a, b, 0.5));
+        // A negative (or NaN) margin counts as none; an infinite one is never met.
+        assert!(apart(a, b, -3.0) && !apart(a, (V2::new(0.4, 0.0), 0.25), -3.0));
+        assert!(apart(a, b, f64::NAN) && !apart(a, b, f64::INFINITY));
+        assert!(!apart(a, (V2::new(1e300, 0.0), f64::INFINITY), 0.0));
     }
 
     #[test]
