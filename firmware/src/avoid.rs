@@ -459,20 +459,35 @@ impl<R: Real> Avoider<R> {
             R::ONE
         } else {
             let (ux, uy) = (err.cos(), err.sin());
+            // A cone edge's echo lies at most r · 2 sin 7.5° = 0.261 r (270 mm per metre
+            // here, for rounding) from the beam centre's. A centre echo that far beyond the
+            // corridor and its ramp (plus 20 mm) leaves both edges' echoes outside it too:
+            // they would block nothing, and are not worked out.
+            let clear_m = lat_full + c.lateral_ramp_m + R::from_milli(20);
+            let edge_reach = R::from_milli(270);
             let mut blocked = R::ZERO;
             for (d, &range) in self.discs.iter().zip(&input.range_m) {
                 let Some(r) = self.reading(range) else {
                     continue;
                 };
-                // The beam centre and the cone's two edges.
-                for (c, s) in [(d.cos, d.sin), d.edges[0], d.edges[1]] {
+                // The beam centre, then the cone's two edges.
+                for (k, (c, s)) in [(d.cos, d.sin), d.edges[0], d.edges[1]]
+                    .into_iter()
+                    .enumerate()
+                {
                     let (px, py) = (d.x + r * c, d.y + r * s);
-                    let along = px * ux + py * uy;
-                    if along <= R::ZERO || along >= p.dist_m {
-                        continue;
-                    }
                     let lateral = (px * uy - py * ux).abs();
-                    blocked = blocked.max(ramp_inv(lateral, lat_full, self.inv_lat));
+                    let along = px * ux + py * uy;
+                    if along > R::ZERO && along < p.dist_m {
+                        blocked = blocked.max(ramp_inv(lateral, lat_full, self.inv_lat));
+                    }
+                    if k == 0 && lateral >= clear_m + r * edge_reach {
+                        break;
+                    }
+                }
+                // Nothing blocks more than fully.
+                if blocked >= R::ONE {
+                    break;
                 }
             }
             R::ONE - blocked

@@ -3,7 +3,7 @@
 #![allow(missing_docs)]
 
 use firmware::avoid::{AvoidConfig, AvoidInput, Avoider, Side};
-use firmware::control::{Gains, Limits, Point, Pose};
+use firmware::control::{Gains, Limits, Point, Pose, go_to_goal};
 use firmware::math::{Fx, Real};
 use firmware::model::{P3AT_SH, P3DX_SH, RobotModel};
 use proptest::prelude::*;
@@ -118,6 +118,70 @@ fn ahead(disc: usize, range: f64) -> Scene {
         vel: 0.3,
         driven: 1.0,
         ranges,
+    }
+}
+
+/// GV ("the path to the goal is free") as first written: for every reading, the beam
+/// centre's echo and both cone edges' echoes, each tested against the corridor. The
+/// controller skips edges that cannot block; its GV must be this, exactly.
+fn goal_visible_every_ray<R: Real>(model: &RobotModel, s: &AvoidInput<R>) -> R {
+    let c = AvoidConfig::<R>::paper(1);
+    let p = go_to_goal(&s.pose, &s.goal, &gains(), &lim());
+    if p.dist_m < R::from_milli(300) {
+        return R::ONE;
+    }
+    let mm = |v: i32| R::from_int(v) / R::from_int(1000);
+    let half_width = if model.footprint_radius_mm == 0 {
+        mm(i32::from(model.footprint_half_width_mm))
+    } else {
+        mm(i32::from(model.footprint_radius_mm))
+    };
+    let lat_full = half_width + c.lateral_margin_m;
+    let inv_lat = R::ONE / c.lateral_ramp_m;
+    let half_beam = R::from_milli(262);
+    let (hc, hs) = (half_beam.cos(), half_beam.sin());
+    let err = p.heading_err_rad;
+    let (ux, uy) = (err.cos(), err.sin());
+    let mut blocked = R::ZERO;
+    for (sd, range) in model.sonar.iter().zip(&s.range_m) {
+        let Some(r) = range.filter(|&r| r < R::from_milli(4900)) else {
+            continue;
+        };
+        let heading = R::from_int(i32::from(sd.heading_deg)) * R::PI / R::from_int(180);
+        let (dc, ds) = (heading.cos(), heading.sin());
+        let (dx, dy) = (mm(i32::from(sd.x_mm)), mm(i32::from(sd.y_mm)));
+        for (cc, ss) in [
+            (dc, ds),
+            (dc * hc - ds * hs, ds * hc + dc * hs),
+            (dc * hc + ds * hs, ds * hc - dc * hs),
+        ] {
+            let (px, py) = (dx + r * cc, dy + r * ss);
+            let along = px * ux + py * uy;
+            if along <= R::ZERO || along >= p.dist_m {
+                continue;
+            }
+            let lateral = (px * uy - py * ux).abs();
+            let mu = if lateral <= lat_full {
+                R::ONE
+            } else {
+                (R::ONE - (lateral - lat_full) * inv_lat).max(R::ZERO)
+            };
+            blocked = blocked.max(mu);
+        }
+    }
+    R::ONE - blocked
+}
+
+proptest! {
+    #![proptest_config(Config { cases: 3000, ..cfg() })]
+
+    #[test]
+    fn goal_visible_is_that_of_every_ray(s in arb_scene(), at in any::<bool>()) {
+        let model = if at { &P3AT_SH } else { &P3DX_SH };
+        let x = avoider::<Fx>(model, 1).step(&s.fx());
+        prop_assert_eq!(x.mu.goal_visible, goal_visible_every_ray(model, &s.fx()));
+        let f = avoider::<f32>(model, 1).step(&s.f32());
+        prop_assert_eq!(f.mu.goal_visible, goal_visible_every_ray(model, &s.f32()));
     }
 }
 
