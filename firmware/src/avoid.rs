@@ -192,9 +192,6 @@ struct Disc<R> {
     /// cos/sin of the cone edge nearest the robot's axis.
     cos_in: R,
     sin_in: R,
-    /// cos/sin of the beam direction turned by plus and minus half a beam (the cone's
-    /// edges), worked out once rather than at every tick.
-    edges: [(R, R); 2],
 }
 
 /// The avoidance controller for one robot. See the module documentation.
@@ -209,6 +206,8 @@ pub struct Avoider<R> {
     rect: bool,
     side: Option<Side>,
     clear_ticks: u8,
+    half_beam_cos: R,
+    half_beam_sin: R,
     turn_left: Option<bool>,
     /// P control is turning the long way round, to the left if true.
     long_way: Option<bool>,
@@ -260,20 +259,13 @@ impl<R: Real> Avoider<R> {
             } else {
                 R::ZERO
             };
-            let (cos, sin) = (heading.cos(), heading.sin());
-            // Cone edges: the beam direction rotated by ±half a beam.
-            let (hc, hs) = (half_beam.cos(), half_beam.sin());
             Disc {
                 x: R::from_int(i32::from(s.x_mm)) / R::from_int(1000),
                 y: R::from_int(i32::from(s.y_mm)) / R::from_int(1000),
-                cos,
-                sin,
+                cos: heading.cos(),
+                sin: heading.sin(),
                 cos_in: inner.cos(),
                 sin_in: inner.sin(),
-                edges: [
-                    (cos * hc - sin * hs, sin * hc + cos * hs),
-                    (cos * hc + sin * hs, sin * hc - cos * hs),
-                ],
             }
         });
         let rect = model.footprint_radius_mm == 0;
@@ -296,6 +288,8 @@ impl<R: Real> Avoider<R> {
             rect,
             side: None,
             clear_ticks: 0,
+            half_beam_cos: half_beam.cos(),
+            half_beam_sin: half_beam.sin(),
             turn_left: None,
             long_way: None,
             inv_lat: R::ONE / cfg.lateral_ramp_m,
@@ -470,19 +464,27 @@ impl<R: Real> Avoider<R> {
                 let Some(r) = self.reading(range) else {
                     continue;
                 };
-                // The beam centre, then the cone's two edges.
-                for (k, (c, s)) in [(d.cos, d.sin), d.edges[0], d.edges[1]]
-                    .into_iter()
-                    .enumerate()
-                {
-                    let (px, py) = (d.x + r * c, d.y + r * s);
-                    let lateral = (px * uy - py * ux).abs();
-                    let along = px * ux + py * uy;
-                    if along > R::ZERO && along < p.dist_m {
+                // The beam centre, then the cone's two edges (the beam direction rotated
+                // by ±half a beam) only when they might block.
+                let (px, py) = (d.x + r * d.cos, d.y + r * d.sin);
+                let lateral = (px * uy - py * ux).abs();
+                let along = px * ux + py * uy;
+                if along > R::ZERO && along < p.dist_m {
+                    blocked = blocked.max(ramp_inv(lateral, lat_full, self.inv_lat));
+                }
+                if lateral < clear_m + r * edge_reach {
+                    let (hc, hs) = (self.half_beam_cos, self.half_beam_sin);
+                    for (c, s) in [
+                        (d.cos * hc - d.sin * hs, d.sin * hc + d.cos * hs),
+                        (d.cos * hc + d.sin * hs, d.sin * hc - d.cos * hs),
+                    ] {
+                        let (px, py) = (d.x + r * c, d.y + r * s);
+                        let along = px * ux + py * uy;
+                        if along <= R::ZERO || along >= p.dist_m {
+                            continue;
+                        }
+                        let lateral = (px * uy - py * ux).abs();
                         blocked = blocked.max(ramp_inv(lateral, lat_full, self.inv_lat));
-                    }
-                    if k == 0 && lateral >= clear_m + r * edge_reach {
-                        break;
                     }
                 }
                 // Nothing blocks more than fully.
