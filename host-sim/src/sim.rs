@@ -376,7 +376,7 @@ fn fixed_jitter_steps(latency_ms: f64, jitter_ms: f64) -> Option<u64> {
     }
     let step = STEP_MS as f64;
     // The counts just above no jitter and just below the most: floor(q) + 1 and ceil(q).
-    let first = (latency_ms / step) as u64 + 1;
+    let first = ((latency_ms / step) as u64).saturating_add(1);
     let last = ceil_u64((latency_ms + jitter_ms) / step);
     (first == last).then_some(last)
 }
@@ -803,8 +803,8 @@ impl Sim {
         {
             let centres: Vec<(f64, f64)> =
                 self.robots.iter().map(|r| (r.pose.0, r.pose.1)).collect();
-            // Something seen by sonar is within its reach: start with cells that wide.
-            let d = crate::world::closest_pair_m(&centres, SONAR_REACH_M);
+            // Robots stand at least a body apart: start with 1 m cells (a few robots each).
+            let d = crate::world::closest_pair_m(&centres, 1.0);
             self.first_avoidance = Some((self.now_ms as f64 / 1000.0, d));
         }
         self.ticked = ticked;
@@ -843,8 +843,8 @@ impl Sim {
             now_ms + ceil_u64((latency_ms + jitter) / STEP_MS as f64).max(1) * STEP_MS
         };
         let steady_at_ms = arrival(self.now_ms, 0.0);
-        let jitter_at_ms =
-            fixed_jitter_steps(latency_ms, jitter_ms).map(|k| self.now_ms + k * STEP_MS);
+        let jitter_at_ms = fixed_jitter_steps(latency_ms, jitter_ms)
+            .map(|k| self.now_ms.saturating_add(k.saturating_mul(STEP_MS)));
         let p = self.robots[from].pose;
         let mut copies_out = std::mem::take(&mut self.scratch_copies);
         // With a range, only robots on the neighbour list can be near enough.
@@ -1299,6 +1299,7 @@ mod test {
         assert_eq!(fixed_jitter_steps(10.0, 30.0), None);
         assert_eq!(fixed_jitter_steps(5.0, 10.0), None);
         assert_eq!(fixed_jitter_steps(10.0, 0.0), None);
+        assert_eq!(fixed_jitter_steps(1e300, 10.0), Some(u64::MAX));
         let mut fixed = 0;
         for _ in 0..20_000 {
             let latency = if rng.gen_bool(0.5) {
