@@ -839,12 +839,16 @@ impl Sim {
             cfg.jitter_ms,
             cfg.latency_ms,
         );
-        let arrival = |now_ms: u64, jitter: f64| {
-            now_ms + ceil_u64((latency_ms + jitter) / STEP_MS as f64).max(1) * STEP_MS
+        let now_ms = self.now_ms;
+        let after_steps = |k: u64| now_ms.saturating_add(k.saturating_mul(STEP_MS));
+        let arrival =
+            |jitter: f64| after_steps(ceil_u64((latency_ms + jitter) / STEP_MS as f64).max(1));
+        // Every copy's arrival when none needs a jitter drawn (None: each draws its own).
+        let fixed_at_ms = if jitter_ms > 0.0 {
+            fixed_jitter_steps(latency_ms, jitter_ms).map(after_steps)
+        } else {
+            Some(arrival(0.0))
         };
-        let steady_at_ms = arrival(self.now_ms, 0.0);
-        let jitter_at_ms = fixed_jitter_steps(latency_ms, jitter_ms)
-            .map(|k| self.now_ms.saturating_add(k.saturating_mul(STEP_MS)));
         let p = self.robots[from].pose;
         let mut copies_out = std::mem::take(&mut self.scratch_copies);
         // With a range, only robots on the neighbour list can be near enough.
@@ -876,13 +880,9 @@ impl Sim {
                 1
             };
             for _ in 0..copies {
-                let at_ms = if let Some(at_ms) = jitter_at_ms {
-                    at_ms
-                } else if jitter_ms > 0.0 {
-                    let jitter = self.rng.gen_range(0.0..jitter_ms);
-                    arrival(self.now_ms, jitter)
-                } else {
-                    steady_at_ms
+                let at_ms = match fixed_at_ms {
+                    Some(at_ms) => at_ms,
+                    None => arrival(self.rng.gen_range(0.0..jitter_ms)),
                 };
                 copies_out.push((at_ms, to as u32));
             }

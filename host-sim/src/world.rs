@@ -485,10 +485,10 @@ pub fn closest_pair_m(points: &[(f64, f64)], first_cell_m: f64) -> f64 {
             let (kx, ky) = key(p);
             for gx in kx - 1..=kx + 1 {
                 for gy in ky - 1..=ky + 1 {
-                    let Some(cell) = cells.get(&(gx, gy)) else {
+                    let Some(members) = cells.get(&(gx, gy)) else {
                         continue;
                     };
-                    for &j in cell.iter().filter(|&&j| j > i) {
+                    for &j in members.iter().filter(|&&j| j > i) {
                         let q = points[j];
                         d = d.min((p.0 - q.0).hypot(p.1 - q.1));
                     }
