@@ -630,6 +630,11 @@ impl SimPioneer {
 }
 
 fn ramp(cur: f64, target: f64, acc: f64, dec: f64, dt: f64) -> f64 {
+    // At the target (the common case): the rates are never negative, so the general case
+    // below would give the target too.
+    if cur == target {
+        return target;
+    }
     // Speeding up (away from zero) uses acc; slowing down uses dec.
     let speeding_up = target.abs() > cur.abs() && target.signum() * cur.signum() >= 0.0;
     let rate = if speeding_up { acc } else { dec } * dt;
@@ -689,6 +694,34 @@ pub fn wrap(a: f64) -> f64 {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn ramp_at_its_target_is_the_general_step() {
+        // The general step, without the shortcut for `cur == target`.
+        let general = |cur: f64, target: f64, acc: f64, dec: f64, dt: f64| {
+            let up = target.abs() > cur.abs() && target.signum() * cur.signum() >= 0.0;
+            let rate = if up { acc } else { dec } * dt;
+            if (target - cur).abs() <= rate {
+                target
+            } else {
+                cur + rate * (target - cur).signum()
+            }
+        };
+        let values = [0.0, -0.0, 0.3, -0.3, 1e-12, -2.5, 0.75];
+        for &cur in &values {
+            for &target in &values {
+                for (acc, dec) in [(0.0, 0.0), (0.3, 0.5), (5.0, 0.0), (0.0, 2.0)] {
+                    for dt in [0.01, 0.1] {
+                        let (a, b) = (
+                            ramp(cur, target, acc, dec, dt),
+                            general(cur, target, acc, dec, dt),
+                        );
+                        assert_eq!(a.to_bits(), b.to_bits(), "{cur} {target} {acc} {dec} {dt}");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn sin_cos_memo_gives_sin_cos_bit_for_bit() {
