@@ -588,11 +588,11 @@ impl SimPioneer {
             self.next_sip = now + SIP_CYCLE;
         }
         let conv = f64::from(self.model.dist_conv_um) / 1000.0;
-        let to_units = |mm: f64| ((mm / conv).round() as i64).rem_euclid(65536) as u16;
+        let to_units = |mm: f64| round_i64(mm / conv).rem_euclid(65536) as u16;
         // Wheel speeds from v and ω through DiffConv (as MobileSim does): ω = (R−L)/2 × c.
         let diff = self.rot_vel / (f64::from(self.model.diff_conv_ppm) / 1e6) / 1000.0;
-        let left = ((self.vel - diff) * 1000.0).round() as i16;
-        let right = ((self.vel + diff) * 1000.0).round() as i16;
+        let left = round_as((self.vel - diff) * 1000.0, i16::MIN, i16::MAX);
+        let right = round_as((self.vel + diff) * 1000.0, i16::MIN, i16::MAX);
         let mut sonar = heapless::Vec::new();
         for r in self.pending_sonar.drain(..) {
             let _ = sonar.push(r);
@@ -605,7 +605,11 @@ impl SimPioneer {
             flags |= Flags::SONAR_ALL;
         }
         let moving = self.vel.abs() > 1e-4 || self.rot_vel.abs() > 1e-4;
-        let th = normalize_4096((self.odo.2 / std::f64::consts::TAU * 4096.0).round() as i32);
+        let th = normalize_4096(round_as(
+            self.odo.2 / std::f64::consts::TAU * 4096.0,
+            i32::MIN,
+            i32::MAX,
+        ));
         let sip = Sip {
             moving,
             xpos: to_units(self.odo.0),
@@ -623,7 +627,10 @@ impl SimPioneer {
             flags: Flags(flags),
             compass_2deg: 0,
             sonar,
-            tail: SipTail::mobilesim(130, (self.rot_vel.to_degrees() * 10.0).round() as i16),
+            tail: SipTail::mobilesim(
+                130,
+                round_as(self.rot_vel.to_degrees() * 10.0, i16::MIN, i16::MAX),
+            ),
         };
         self.emit(ServerPacket::Sip(sip));
     }
@@ -678,6 +685,29 @@ impl SinCos {
     }
 }
 
+/// `x.round() as i64` (half away from zero, saturating, NaN to 0) without the call to
+/// `round` that the x86-64 baseline makes of it (no SSE4.1): the truncation, corrected by
+/// the fraction left, which is exact (`x − trunc x` is representable for every double).
+#[inline]
+pub fn round_i64(x: f64) -> i64 {
+    let t = x as i64;
+    let frac = x - t as f64;
+    if frac >= 0.5 {
+        t.saturating_add(1)
+    } else if frac <= -0.5 {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// `x.round() as T` for an integer type `T` from `lo` to `hi`: [`round_i64`], saturated.
+#[inline]
+pub fn round_as<T: TryFrom<i64>>(x: f64, lo: T, hi: T) -> T {
+    let v = round_i64(x);
+    T::try_from(v).unwrap_or(if v < 0 { lo } else { hi })
+}
+
 /// Wrap an angle to (−π, π].
 pub fn wrap(a: f64) -> f64 {
     let t = std::f64::consts::TAU;
@@ -694,6 +724,50 @@ pub fn wrap(a: f64) -> f64 {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn round_i64_is_round_as_i64() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            -4503599627370495.5,
+            4503599627370496.0,
+            9007199254740993.0,
+            9.223372036854775e18,
+            9.3e18,
+            -9.3e18,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MIN_POSITIVE,
+            1e-310,
+        ];
+        let mut rng: rand_chacha::ChaCha8Rng = rand::SeedableRng::seed_from_u64(3);
+        for _ in 0..200_000 {
+            let e: i32 = rand::Rng::gen_range(&mut rng, -4..64);
+            let m: f64 = rand::Rng::gen_range(&mut rng, -1.0..1.0);
+            xs.push(m * 2f64.powi(e));
+            // Halves and their neighbours.
+            let h = f64::from(rand::Rng::gen_range(&mut rng, -70_000..70_000)) + 0.5;
+            xs.extend([h, h.next_up(), h.next_down()]);
+        }
+        for x in xs {
+            assert_eq!(round_i64(x), x.round() as i64, "{x:e}");
+            assert_eq!(round_as(x, i16::MIN, i16::MAX), x.round() as i16, "{x:e}");
+            assert_eq!(round_as(x, 0u16, u16::MAX), x.round() as u16, "{x:e}");
+            assert_eq!(round_as(x, i32::MIN, i32::MAX), x.round() as i32, "{x:e}");
+        }
+    }
 
     #[test]
     fn ramp_at_its_target_is_the_general_step() {

@@ -1230,7 +1230,11 @@ impl Sim {
             let (u1, u2): (f64, f64) = (self.rng.gen_range(1e-12..1.0), self.rng.r#gen());
             best += sigma_m * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
         }
-        Some((best.clamp(0.1, SONAR_REACH_M) * 1000.0).round() as u16)
+        Some(crate::arcos::round_as(
+            best.clamp(0.1, SONAR_REACH_M) * 1000.0,
+            0,
+            u16::MAX,
+        ))
     }
 }
 
