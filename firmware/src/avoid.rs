@@ -204,6 +204,10 @@ pub struct Avoider<R> {
     half_width_m: R,
     front_m: R,
     rect: bool,
+    /// The square of a side echo's distance from the centre beyond which its μ is 0 on
+    /// any bearing: the body's reach (the radius, or a rectangle's half-diagonal), the
+    /// inner distance, the ramp, and 20 mm for rounding.
+    side_far_sq: R,
     side: Option<Side>,
     clear_ticks: u8,
     half_beam_cos: R,
@@ -286,6 +290,11 @@ impl<R: Real> Avoider<R> {
             half_width_m,
             front_m,
             rect,
+            side_far_sq: {
+                let reach = half_width_m.hypot(if rect { front_m } else { R::ZERO });
+                let far = reach + cfg.side_inner_m + cfg.side_ramp_m + R::from_milli(20);
+                far * far
+            },
             side: None,
             clear_ticks: 0,
             half_beam_cos: half_beam.cos(),
@@ -402,7 +411,9 @@ impl<R: Real> Avoider<R> {
             }
         }
 
-        // Side regions.
+        // Side regions. An echo farther than `side_far_sq` says is past the ramp's end on
+        // any bearing: its μ is 0, and neither its distance's square root nor its bearing
+        // is worked out.
         let side_mu = |discs: &[usize]| {
             let mut m = R::ZERO;
             for &i in discs {
@@ -414,7 +425,12 @@ impl<R: Real> Avoider<R> {
                 };
                 let px = d.x + r * d.cos;
                 let py = d.y + r * d.sin;
-                let dist = px.hypot(py);
+                let dist_sq = px * px + py * py;
+                if dist_sq > self.side_far_sq {
+                    continue;
+                }
+                // (What `hypot` works out.)
+                let dist = dist_sq.sqrt();
                 // A disc body is as far out on every bearing: no bearing (and no two
                 // divisions) needed.
                 let body = if self.rect {

@@ -2,7 +2,7 @@
 //! symmetry, the stop region, stopping margins, and fixed point agreeing with float.
 #![allow(missing_docs)]
 
-use firmware::avoid::{AvoidConfig, AvoidInput, Avoider, Side};
+use firmware::avoid::{AvoidConfig, AvoidInput, Avoider, LEFT_DISCS, RIGHT_DISCS, Side};
 use firmware::control::{Gains, Limits, Point, Pose, go_to_goal};
 use firmware::math::{Fx, Real};
 use firmware::model::{P3AT_SH, P3DX_SH, RobotModel};
@@ -170,6 +170,81 @@ fn goal_visible_every_ray<R: Real>(model: &RobotModel, s: &AvoidInput<R>) -> R {
         }
     }
     R::ONE - blocked
+}
+
+/// The side memberships (left, right) as first written: every reading's distance and the
+/// body's outline on its bearing, with no reading skipped. The controller skips readings
+/// too far off to count; its memberships must be these, exactly.
+fn sides_every_reading<R: Real>(model: &RobotModel, s: &AvoidInput<R>) -> (R, R) {
+    let c = AvoidConfig::<R>::paper(1);
+    let mm = |v: i32| R::from_int(v) / R::from_int(1000);
+    let rect = model.footprint_radius_mm == 0;
+    let (half_width, front) = if rect {
+        (
+            mm(i32::from(model.footprint_half_width_mm)),
+            mm(i32::from(model.footprint_half_length_mm)),
+        )
+    } else {
+        let r = mm(i32::from(model.footprint_radius_mm));
+        (r, r)
+    };
+    let inv_side = R::ONE / c.side_ramp_m;
+    let side = |discs: &[usize]| {
+        let mut m = R::ZERO;
+        for &i in discs {
+            let Some(r) = s.range_m[i].filter(|&r| r < R::from_milli(4900)) else {
+                continue;
+            };
+            let sd = model.sonar[i];
+            let heading = R::from_int(i32::from(sd.heading_deg)) * R::PI / R::from_int(180);
+            let px = mm(i32::from(sd.x_mm)) + r * heading.cos();
+            let py = mm(i32::from(sd.y_mm)) + r * heading.sin();
+            let dist = px.hypot(py);
+            let body = if rect {
+                let (ux, uy) = if dist > R::ZERO {
+                    (px / dist, py / dist)
+                } else {
+                    (R::ONE, R::ZERO)
+                };
+                let (cs, sn) = (ux.abs(), uy.abs());
+                let by_len = if cs > R::ZERO {
+                    front / cs
+                } else {
+                    front * R::from_int(1000)
+                };
+                let by_wid = if sn > R::ZERO {
+                    half_width / sn
+                } else {
+                    half_width * R::from_int(1000)
+                };
+                by_len.min(by_wid)
+            } else {
+                half_width
+            };
+            let gap = dist - body;
+            let mu = if gap <= c.side_inner_m {
+                R::ONE
+            } else {
+                (R::ONE - (gap - c.side_inner_m) * inv_side).max(R::ZERO)
+            };
+            m = m.max(mu);
+        }
+        m
+    };
+    (side(&LEFT_DISCS), side(&RIGHT_DISCS))
+}
+
+proptest! {
+    #![proptest_config(Config { cases: 3000, ..cfg() })]
+
+    #[test]
+    fn side_memberships_are_those_of_every_reading(s in arb_scene(), at in any::<bool>()) {
+        let model = if at { &P3AT_SH } else { &P3DX_SH };
+        let x = avoider::<Fx>(model, 1).step(&s.fx());
+        prop_assert_eq!((x.mu.left, x.mu.right), sides_every_reading(model, &s.fx()));
+        let f = avoider::<f32>(model, 1).step(&s.f32());
+        prop_assert_eq!((f.mu.left, f.mu.right), sides_every_reading(model, &s.f32()));
+    }
 }
 
 proptest! {
