@@ -216,8 +216,12 @@ impl SimPioneer {
             let n = self.rx.feed(bytes);
             bytes = &bytes[n..];
             while let Some(frame) = self.rx.poll() {
-                let raw = frame.as_bytes().to_vec();
-                self.on_packet(now, &raw);
+                // A copy on the stack, out of the receiver's borrow (no allocation per
+                // command).
+                let mut raw = [0u8; firmware::wire::MAX_PACKET_LEN];
+                let n = frame.as_bytes().len();
+                raw[..n].copy_from_slice(frame.as_bytes());
+                self.on_packet(now, &raw[..n]);
             }
         }
         self.bad_frames += self.rx.stats().bad_frames - before;
