@@ -6,6 +6,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod air;
 pub mod arcos;
 pub mod aria;
 pub mod drive;

@@ -210,15 +210,6 @@ struct Proposal {
     blocked: bool,
 }
 
-/// A frame in flight.
-#[derive(Debug, Clone)]
-struct Flight {
-    /// The receivers, in the order the copies were sent.
-    to: Vec<u32>,
-    /// Shared by every copy of one broadcast.
-    frame: std::rc::Rc<[u8]>,
-}
-
 /// The simulation.
 pub struct Sim {
     /// The scenario.
@@ -230,8 +221,8 @@ pub struct Sim {
     obstacles: Vec<Shape>,
     obstacle_grid: Grid,
     rng: ChaCha8Rng,
-    /// Frames in flight by delivery time (ms), each list in send order.
-    air: std::collections::BTreeMap<u64, Vec<Flight>>,
+    /// Frames in flight, delivered in (time, send order).
+    air: crate::air::Air,
     /// Simulated time, ms.
     pub now_ms: u64,
     /// Contacts begun, robot–robot and robot–obstacle, summed over the robots (each lasts
@@ -264,7 +255,6 @@ pub struct Sim {
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
-    scratch_copies: Vec<(u64, u32)>,
     ticked: Vec<usize>,
 }
 
@@ -617,7 +607,7 @@ impl Sim {
             obstacles,
             obstacle_grid,
             rng,
-            air: std::collections::BTreeMap::new(),
+            air: crate::air::Air::new(STEP_MS),
             now_ms: 0,
             collisions: 0,
             min_robot_clearance_m: f64::INFINITY,
@@ -635,7 +625,6 @@ impl Sim {
             scratch_robots: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
-            scratch_copies: Vec::new(),
             ticked: Vec::new(),
         })
         .map(|mut sim: Sim| {
@@ -781,19 +770,13 @@ impl Sim {
             }
         }
         // 3. Radio deliveries due now, in (time, send order).
-        while let Some(entry) = self.air.first_entry() {
-            if *entry.key() > self.now_ms {
-                break;
-            }
-            for f in entry.remove() {
-                for to in f.to {
-                    let to = to as usize;
-                    self.radio_delivered += 1;
-                    self.robots[to].brain.handle_radio(now, &f.frame);
-                    self.due[to] = Instant::ZERO;
-                }
-            }
-        }
+        let (robots, due, delivered) = (&mut self.robots, &mut self.due, &mut self.radio_delivered);
+        self.air.deliver(self.now_ms, |to, frame| {
+            let to = to as usize;
+            *delivered += 1;
+            robots[to].brain.handle_radio(now, frame);
+            due[to] = Instant::ZERO;
+        });
         // 4. Book-keeping. A robot without a control tick this step is in the phase it was
         // in at the last step, when no one was avoiding yet.
         if self.first_avoidance.is_none()
@@ -829,8 +812,8 @@ impl Sim {
     }
 
     fn broadcast(&mut self, from: usize, frame: &[u8]) {
-        let frame: std::rc::Rc<[u8]> = frame.into();
         self.radio_sent += 1;
+        let id = self.radio_sent;
         let cfg = &self.scenario.radio;
         let (range_m, loss, duplicate, jitter_ms, latency_ms) = (
             cfg.range_m,
@@ -849,8 +832,8 @@ impl Sim {
         } else {
             Some(arrival(0.0))
         };
+        let fixed_due = fixed_at_ms.map(|at_ms| self.air.due(at_ms));
         let p = self.robots[from].pose;
-        let mut copies_out = std::mem::take(&mut self.scratch_copies);
         // With a range, only robots on the neighbour list can be near enough.
         let n = self.robots.len();
         for k in 0.. {
@@ -880,29 +863,13 @@ impl Sim {
                 1
             };
             for _ in 0..copies {
-                let at_ms = match fixed_at_ms {
-                    Some(at_ms) => at_ms,
-                    None => arrival(self.rng.gen_range(0.0..jitter_ms)),
+                let due = match fixed_due {
+                    Some(due) => due,
+                    None => self.air.due(arrival(self.rng.gen_range(0.0..jitter_ms))),
                 };
-                copies_out.push((at_ms, to as u32));
+                self.air.send_to(due, id, to as u32, frame);
             }
         }
-        // Copies of one broadcast due at the same time share one flight (the copies were
-        // made in the order they are delivered in).
-        for run in copies_out.chunk_by(|a, b| a.0 == b.0) {
-            let due = self.air.entry(run[0].0).or_default();
-            match due.last_mut() {
-                Some(f) if std::rc::Rc::ptr_eq(&f.frame, &frame) => {
-                    f.to.extend(run.iter().map(|c| c.1));
-                }
-                _ => due.push(Flight {
-                    to: run.iter().map(|c| c.1).collect(),
-                    frame: frame.clone(),
-                }),
-            }
-        }
-        copies_out.clear();
-        self.scratch_copies = copies_out;
     }
 
     fn shape_of(&self, i: usize, pose: (f64, f64, f64)) -> Shape {
