@@ -4,7 +4,7 @@
 //! from delivery time to the frames due then would deliver them; but the slots and their
 //! buffers are reused, so a broadcast costs no allocation once the queue has warmed up.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::ops::Range;
 
 /// Steps ahead held in slots (1.28 s at 10 ms steps: every latency and jitter a radio
@@ -21,7 +21,8 @@ struct Flight {
     to: Range<usize>,
 }
 
-/// Where copies due at one time go: a slot, or the far map (with the time either way).
+/// Where copies due at one time go: a ring slot, or the far map (with the time either
+/// way).
 #[derive(Debug, Clone, Copy)]
 pub struct Due(Option<usize>, u64);
 
@@ -34,6 +35,7 @@ struct Slot {
 }
 
 impl Slot {
+    #[inline]
     fn add(&mut self, id: u64, frame: &[u8], to: u32) {
         match self.flights.last_mut() {
             // The latest flight here is this broadcast's: one more receiver.
@@ -74,10 +76,14 @@ impl Slot {
 #[derive(Debug, Clone)]
 pub struct Air {
     step_ms: u64,
-    /// `slots[k]` is due at `first_ms + k · step_ms`.
-    slots: VecDeque<Slot>,
+    /// A ring of [`HORIZON`] slots (empty until the first send): `ring[(head + k) %
+    /// HORIZON]` is due at `first_ms + k · step_ms`.
+    ring: Vec<Slot>,
+    head: usize,
     first_ms: u64,
-    /// Frames due later than the slots reach, or off the step grid, by delivery time.
+    /// Copies in the ring.
+    in_ring: usize,
+    /// Frames due later than the ring reaches, or off the step grid, by delivery time.
     far: BTreeMap<u64, Slot>,
 }
 
@@ -86,8 +92,10 @@ impl Air {
     pub fn new(step_ms: u64) -> Air {
         Air {
             step_ms: step_ms.max(1),
-            slots: VecDeque::new(),
+            ring: Vec::new(),
+            head: 0,
             first_ms: 0,
+            in_ring: 0,
             far: BTreeMap::new(),
         }
     }
@@ -102,11 +110,10 @@ impl Air {
             .filter(|&k| k < HORIZON as u64);
         match k {
             Some(k) => {
-                let k = k as usize;
-                while self.slots.len() <= k {
-                    self.slots.push_back(Slot::default());
+                if self.ring.is_empty() {
+                    self.ring.resize_with(HORIZON, Slot::default);
                 }
-                Due(Some(k), at_ms)
+                Due(Some((self.head + k as usize) % HORIZON), at_ms)
             }
             None => Due(None, at_ms),
         }
@@ -115,12 +122,20 @@ impl Air {
     /// Send one copy of broadcast `id`'s `frame` to `to`, due as `due` says (from
     /// [`Air::due`], since the last [`Air::deliver`]). Copies are sent in the order they
     /// are to be delivered in, for each delivery time.
+    #[inline]
     pub fn send_to(&mut self, due: Due, id: u64, to: u32, frame: &[u8]) {
-        let slot = match due.0.and_then(|k| self.slots.get_mut(k)) {
-            Some(slot) => slot,
-            None => self.far.entry(due.1).or_default(),
-        };
-        slot.add(id, frame, to);
+        match due.0.and_then(|k| self.ring.get_mut(k)) {
+            Some(slot) => {
+                slot.add(id, frame, to);
+                self.in_ring += 1;
+            }
+            None => self.send_far(due.1, id, to, frame),
+        }
+    }
+
+    #[inline(never)]
+    fn send_far(&mut self, at_ms: u64, id: u64, to: u32, frame: &[u8]) {
+        self.far.entry(at_ms).or_default().add(id, frame, to);
     }
 
     /// Send one copy of broadcast `id`'s `frame` to `to`, due at `at_ms`.
@@ -134,8 +149,9 @@ impl Air {
     /// through the steps in between).
     pub fn deliver(&mut self, now_ms: u64, mut f: impl FnMut(u32, &[u8])) {
         while self.first_ms <= now_ms {
-            if self.slots.is_empty() {
-                // No slot in use yet: the far frames due by now, and on to the next step.
+            if self.in_ring == 0 {
+                // Nothing in the ring: the far frames due by now, and on to the step after
+                // `now_ms` (the ring's slots are all empty, so any can be the first).
                 self.deliver_far(now_ms, &mut f);
                 let steps = (now_ms - self.first_ms) / self.step_ms + 1;
                 self.first_ms = self
@@ -143,16 +159,17 @@ impl Air {
                     .saturating_add(steps.saturating_mul(self.step_ms));
                 return;
             }
-            // Far frames due by then were sent before any slot frame due then: a far frame
-            // was sent at least HORIZON steps before its time, a slot frame fewer (or it
+            // Far frames due by then were sent before any ring frame due then: a far frame
+            // was sent at least HORIZON steps before its time, a ring frame fewer (or it
             // is off the step grid, and due earlier).
             self.deliver_far(self.first_ms, &mut f);
-            if let Some(mut slot) = self.slots.pop_front() {
+            if let Some(slot) = self.ring.get_mut(self.head) {
                 slot.deliver(&mut f);
+                self.in_ring -= slot.to.len();
                 slot.clear();
-                // The slot comes round again at the far end.
-                self.slots.push_back(slot);
             }
+            // That slot comes round again at the far end.
+            self.head = (self.head + 1) % HORIZON;
             match self.first_ms.checked_add(self.step_ms) {
                 Some(t) => self.first_ms = t,
                 None => return,
@@ -171,8 +188,7 @@ impl Air {
 
     /// Copies in flight.
     pub fn len(&self) -> usize {
-        let slots: usize = self.slots.iter().map(|s| s.to.len()).sum();
-        slots + self.far.values().map(|s| s.to.len()).sum::<usize>()
+        self.in_ring + self.far.values().map(|s| s.to.len()).sum::<usize>()
     }
 
     /// Nothing in flight?
