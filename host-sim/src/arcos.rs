@@ -164,11 +164,14 @@ impl SimPioneer {
         s
     }
 
+    /// The model's working limits; the maximum speeds never above the top ones (as
+    /// `SETV` and `SETRV` keep them), so a step need not cap them again.
     fn defaults(model: &RobotModel) -> Working {
         let l = model.limits;
+        let (vtop, wtop) = Self::tops_of(model);
         Working {
-            vel_max: f64::from(l.trans_vel_max_mm_s) / 1000.0,
-            rot_max: f64::from(l.rot_vel_max_deg_s).to_radians(),
+            vel_max: (f64::from(l.trans_vel_max_mm_s) / 1000.0).min(vtop),
+            rot_max: f64::from(l.rot_vel_max_deg_s).to_radians().min(wtop),
             accel: f64::from(l.trans_accel_mm_s2) / 1000.0,
             decel: f64::from(l.trans_decel_mm_s2) / 1000.0,
             rot_accel: f64::from(l.rot_accel_deg_s2).to_radians(),
@@ -455,7 +458,6 @@ impl SimPioneer {
         if watchdog && (self.vel != 0.0 || self.rot_vel != 0.0) && !self.e_stop {
             self.watchdog_trips += 1;
         }
-        let (vtop, wtop) = self.tops;
         let (mut v_target, mut w_target) = if !open || !self.motors || watchdog {
             (0.0, 0.0)
         } else if let Some((l, r)) = self.wheels {
@@ -480,8 +482,8 @@ impl SimPioneer {
             };
             (v, w)
         };
-        let vmax = self.working.vel_max.min(vtop);
-        let wmax = self.working.rot_max.min(wtop);
+        // (Never above the tops: see `defaults`.)
+        let (vmax, wmax) = (self.working.vel_max, self.working.rot_max);
         v_target = v_target.clamp(-vmax, vmax);
         w_target = w_target.clamp(-wmax, wmax);
         let l = self.model.limits;

@@ -834,18 +834,14 @@ impl Sim {
         };
         let fixed_due = fixed_at_ms.map(|at_ms| self.air.due(at_ms));
         let p = self.robots[from].pose;
-        // With a range, only robots on the neighbour list can be near enough.
-        let n = self.robots.len();
-        for k in 0.. {
-            let to = if range_m > 0.0 {
-                match self.neighbours.radio[from].get(k) {
-                    Some(&j) => j as usize,
-                    None => break,
-                }
-            } else if k < n {
-                k
-            } else {
-                break;
+        // With a range, only robots on the neighbour list can be near enough (the list is
+        // taken out for the loop, and put back).
+        let listed = (range_m > 0.0).then(|| std::mem::take(&mut self.neighbours.radio[from]));
+        let count = listed.as_ref().map_or(self.robots.len(), Vec::len);
+        for k in 0..count {
+            let to = match &listed {
+                Some(list) => list[k] as usize,
+                None => k,
             };
             if to == from {
                 continue;
@@ -869,6 +865,9 @@ impl Sim {
                 };
                 self.air.send_to(due, id, to as u32, frame);
             }
+        }
+        if let Some(list) = listed {
+            self.neighbours.radio[from] = list;
         }
     }
 
