@@ -449,6 +449,7 @@ impl SimPioneer {
 
     /// Advance the controller's own clock: the watchdog, the ramps, the SIP timer. Returns
     /// the wheel motion to apply to the true pose over `dt_s`: (v m/s, ω rad/s).
+    #[inline]
     pub fn step(&mut self, now: Instant, dt_s: f64) -> (f64, f64) {
         let open = self.state == ServerState::Open;
         let watchdog = open
@@ -514,6 +515,7 @@ impl SimPioneer {
     /// Integrate odometry from what the wheels actually did over `dt_s` (the world
     /// passes the motion after contact handling: a blocked robot's wheels still turn a
     /// little less than commanded, as a stalled Pioneer's do not at all).
+    #[inline]
     pub fn integrate_odometry(&mut self, v: f64, w: f64, dt_s: f64) {
         let mut ds = v * dt_s;
         let mut dth = w * dt_s;
