@@ -545,6 +545,7 @@ impl SimPioneer {
     /// gap of more than eight cycles each disc is listed once: a second firing at the same
     /// pose would only replace the first reading. The disc numbers are `u8`s: the list is
     /// returned by value every few steps per robot.
+    #[inline]
     pub fn sonar_due(&mut self, now: Instant) -> heapless::Vec<u8, 16> {
         let mut due = heapless::Vec::new();
         if !self.sonar_pending(now) {
