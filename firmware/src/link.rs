@@ -556,6 +556,8 @@ impl Link {
     }
 
     /// Return when the link next needs [`Self::poll_transmit`], if it waits for a time.
+    // (Inline on 64-bit hosts only, as `Receiver::poll`.)
+    #[cfg_attr(target_pointer_width = "64", inline)]
     pub fn poll_at(&self) -> Option<Instant> {
         if !self.tx.is_empty() {
             return Some(Instant::ZERO);
@@ -782,6 +784,8 @@ impl Link {
         }
     }
 
+    // (Inline on 64-bit hosts only, as `Receiver::poll`.)
+    #[cfg_attr(target_pointer_width = "64", inline)]
     fn on_packet(&mut self, now: Instant, packet: ServerPacket<'_>) {
         let session_open = matches!(
             self.state,
@@ -852,6 +856,8 @@ impl Link {
     }
 
     /// Run the timers.
+    // (Inline on 64-bit hosts only, as `Receiver::poll`.)
+    #[cfg_attr(target_pointer_width = "64", inline)]
     fn advance(&mut self, now: Instant) {
         match self.state {
             State::Idle | State::Failed { retry_at: None } => {}

@@ -110,6 +110,9 @@ impl Receiver {
     }
 
     /// Return the next complete, checksum-verified frame, if the buffer holds one.
+    // Inline on 64-bit hosts (the simulator runs a thousand robots), a call on the
+    // Cortex-M parts (flash).
+    #[cfg_attr(target_pointer_width = "64", inline)]
     pub fn poll(&mut self) -> Option<Frame<&[u8]>> {
         self.release();
         loop {

@@ -668,6 +668,8 @@ impl<'a> ServerPacket<'a> {
     }
 
     /// Parse a server packet from its id and data.
+    // (Inline on 64-bit hosts only, as `Receiver::poll`.)
+    #[cfg_attr(target_pointer_width = "64", inline)]
     pub fn parse_parts(id: u8, data: &'a [u8]) -> Result<Self> {
         Ok(match id {
             packet_id::SYNC0 | packet_id::SYNC1 if data.is_empty() => ServerPacket::SyncEcho(id),
