@@ -919,25 +919,43 @@ impl Sim {
             lists.resize_with(n, Vec::new);
             lists.iter_mut().for_each(Vec::clear);
         }
+        // Each pair is tested once, by its lower index, and goes on both lists: robot i's
+        // lists then hold the lower indices already (pushed in ascending order) and get
+        // the higher ones from its own query, sorted.
         let mut near = std::mem::take(&mut self.scratch);
         for i in 0..n {
             let c = self.bounds[i].0;
-            nb.grid.query(c, widest, &mut near);
+            nb.grid.query_box_unsorted(
+                V2::new(c.x - widest, c.y - widest),
+                V2::new(c.x + widest, c.y + widest),
+                &mut near,
+            );
+            let lower = [&nb.contact, &nb.sonar, &nb.radio].map(|lists| lists[i].len());
             for &j in &near {
-                if j == i {
+                if j <= i {
                     continue;
                 }
                 let d = self.bounds[j].0;
                 let d2 = (c.x - d.x).powi(2) + (c.y - d.y).powi(2);
+                let (ii, jj) = (i as u32, j as u32);
                 if d2 <= contact * contact {
-                    nb.contact[i].push(j as u32);
+                    nb.contact[i].push(jj);
+                    nb.contact[j].push(ii);
                 }
                 if d2 <= sonar * sonar {
-                    nb.sonar[i].push(j as u32);
+                    nb.sonar[i].push(jj);
+                    nb.sonar[j].push(ii);
                 }
                 if radio > 0.0 && d2 <= radio_reach * radio_reach {
-                    nb.radio[i].push(j as u32);
+                    nb.radio[i].push(jj);
+                    nb.radio[j].push(ii);
                 }
+            }
+            for (lists, k) in [&mut nb.contact, &mut nb.sonar, &mut nb.radio]
+                .into_iter()
+                .zip(lower)
+            {
+                lists[i][k..].sort_unstable();
             }
         }
         self.scratch = near;
@@ -1447,7 +1465,10 @@ mod test {
                     assert!(d > 3.0 || on(&nb.radio[i]), "radio {i}-{j} at {d} m");
                 }
             }
-            assert!(nb.radio.iter().all(|l| l.is_sorted()));
+            // Each list ascending, each neighbour once.
+            for lists in [&nb.contact, &nb.sonar, &nb.radio] {
+                assert!(lists.iter().all(|l| l.windows(2).all(|w| w[0] < w[1])));
+            }
         }
         for (a, b) in start.iter().zip(&sim.bounds) {
             moved = f64::max(moved, (a.x - b.0.x).hypot(a.y - b.0.y));
