@@ -395,14 +395,70 @@ fn sin_half(x: i64) -> i64 {
     let x2 = wide_mul(x30, x30) >> 30;
     // x (1 - x²/6 (1 - x²/20 (1 - x²/42 (1 - x²/72))))
     let one = 1i64 << 30;
-    // 0 <= x² < 2^32: the divisions by constants are 32-bit ones.
+    // 0 <= x² < 2^32: the divisions by constants are 32-bit ones, by multiply-high.
     let x2 = x2 as u32;
-    let step = |k: u32, t: i64| one - (wide_mul((x2 / k) as i32, t as i32) >> 30);
-    let mut t = one - i64::from(x2 / 72);
-    t = step(42, t);
-    t = step(20, t);
-    t = step(6, t);
+    let step = |q: u32, t: i64| one - (wide_mul(q as i32, t as i32) >> 30);
+    // (A 64-bit host divides by a constant with its own multiply-high.)
+    let div = |k: u32, by_mul: fn(u32) -> u32| {
+        if cfg!(target_pointer_width = "64") {
+            x2 / k
+        } else {
+            by_mul(x2)
+        }
+    };
+    let mut t = one - i64::from(div(72, div72));
+    t = step(div(42, div42), t);
+    t = step(div(20, div20), t);
+    t = step(div(6, div6), t);
     (wide_mul(x30, t as i32) >> 30) >> 14
+}
+
+// `x / k` for the constant divisors of `sin_half`, exact for every u32 `x`, without a
+// division (a Cortex-M0 has none: each would be a library call of about 130
+// instructions). Each is floor(x' · m / 2^s) for x' = x >> j, k = 2^j · d, m = ⌈2^s / d⌉:
+// x' · m / 2^s = x' / d + x' · e / (d · 2^s) with e = m · d − 2^s, so the floor is
+// exact while x' · e < 2^s, that is for every x' below 2^(32 − j) when
+// e ≤ 2^(s + j − 32).
+/// x / 72 = (x / 8) / 9: m = ⌈2^35 / 9⌉ (m · 9 − 2^35 = 4).
+fn div72(x: u32) -> u32 {
+    mul_hi(x >> 3, 3_817_748_708) >> 3
+}
+/// x / 42 = (x / 2) / 21: m = ⌈2^36 / 21⌉ (m · 21 − 2^36 = 20).
+fn div42(x: u32) -> u32 {
+    mul_hi(x >> 1, 3_272_356_036) >> 4
+}
+/// x / 20 = (x / 4) / 5: m = ⌈2^34 / 5⌉ (m · 5 − 2^34 = 1).
+fn div20(x: u32) -> u32 {
+    mul_hi(x >> 2, 3_435_973_837) >> 2
+}
+/// x / 6: m = ⌈2^34 / 6⌉ (m · 6 − 2^34 = 2).
+fn div6(x: u32) -> u32 {
+    mul_hi(x, 2_863_311_531) >> 2
+}
+
+/// The high 32 bits of the 64-bit product: the machine's multiply on a 64-bit host,
+/// elsewhere from 16-bit halves (32-bit multiplies only).
+#[inline]
+fn mul_hi(a: u32, b: u32) -> u32 {
+    #[cfg(target_pointer_width = "64")]
+    {
+        ((u64::from(a) * u64::from(b)) >> 32) as u32
+    }
+    #[cfg(not(target_pointer_width = "64"))]
+    {
+        mul_hi_halves(a, b)
+    }
+}
+
+/// [`mul_hi`] from 16-bit halves: every partial product and sum fits 32 bits.
+#[cfg_attr(target_pointer_width = "64", allow(dead_code))]
+#[inline]
+fn mul_hi_halves(a: u32, b: u32) -> u32 {
+    let (ah, al) = (a >> 16, a & 0xFFFF);
+    let (bh, bl) = (b >> 16, b & 0xFFFF);
+    let (ll, lh, hl, hh) = (al * bl, al * bh, ah * bl, ah * bh);
+    let mid = (ll >> 16) + (lh & 0xFFFF) + (hl & 0xFFFF);
+    hh + (lh >> 16) + (hl >> 16) + (mid >> 16)
 }
 
 impl Real for Fx {
@@ -507,6 +563,75 @@ impl Fx {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    /// The divisors of `sin_half` and their multiply-high versions (what a Cortex-M0 runs).
+    type Div = fn(u32) -> u32;
+    const DIVS: [(u32, Div); 4] = [(72, div72), (42, div42), (20, div20), (6, div6)];
+
+    /// A small deterministic generator for the exhaustive-ish tests below.
+    fn xorshift(state: &mut u64) -> u32 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 16) as u32
+    }
+
+    #[test]
+    fn constant_divisions_are_exact() {
+        let mut st = 0x9E37_79B9_7F4A_7C15;
+        for (k, div) in DIVS {
+            let mut xs = vec![
+                0,
+                1,
+                k - 1,
+                k,
+                u32::MAX,
+                u32::MAX - 1,
+                1 << 31,
+                (1 << 31) - 1,
+            ];
+            for _ in 0..200_000 {
+                let x = xorshift(&mut st);
+                // The numbers themselves, and the multiples of k about them.
+                let q = x / k;
+                xs.extend([
+                    x,
+                    q * k,
+                    (q * k).wrapping_sub(1),
+                    q.saturating_add(1).saturating_mul(k) - 1,
+                ]);
+            }
+            for x in xs {
+                assert_eq!(div(x), x / k, "{x} / {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn mul_hi_halves_is_the_high_word() {
+        let mut st = 0x2545_F491_4F6C_DD1D;
+        let edges = [0, 1, 0xFFFF, 0x1_0000, u32::MAX, u32::MAX - 1, 1 << 31];
+        let mut pairs: Vec<(u32, u32)> =
+            edges.iter().flat_map(|&a| edges.map(|b| (a, b))).collect();
+        pairs.extend((0..500_000).map(|_| (xorshift(&mut st), xorshift(&mut st))));
+        for (a, b) in pairs {
+            let want = ((u64::from(a) * u64::from(b)) >> 32) as u32;
+            assert_eq!(mul_hi_halves(a, b), want, "{a} * {b}");
+            assert_eq!(mul_hi(a, b), want, "{a} * {b}");
+        }
+    }
+
+    #[test]
+    fn the_divisions_are_exact_for_every_square_sin_half_meets() {
+        // Every angle in sin_half's domain, and the x² it divides (as it works it out).
+        for x in -HALF_PI..=HALF_PI {
+            let x30 = (x << 14) as i32;
+            let x2 = (wide_mul(x30, x30) >> 30) as u32;
+            for (k, div) in DIVS {
+                assert_eq!(div(x2), x2 / k, "{x2} / {k} (x = {x})");
+            }
+        }
+    }
 
     fn fx(v: f64) -> Fx {
         Fx::from_f64(v)
