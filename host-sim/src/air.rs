@@ -38,8 +38,9 @@ impl Slot {
     #[inline]
     fn add(&mut self, id: u64, frame: &[u8], to: u32) {
         match self.flights.last_mut() {
-            // The latest flight here is this broadcast's: one more receiver.
-            Some(f) if f.id == id && f.to.end == self.to.len() => {
+            // The latest flight here is this broadcast's (its receivers are the last ones
+            // listed): one more receiver.
+            Some(f) if f.id == id => {
                 self.to.push(to);
                 f.to.end += 1;
             }

@@ -696,7 +696,8 @@ impl SinCos {
 
 /// `x.round() as i64` (half away from zero, saturating, NaN to 0) without the call to
 /// `round` that the x86-64 baseline makes of it (no SSE4.1): the truncation, corrected by
-/// the fraction left, which is exact (`x − trunc x` is representable for every double).
+/// the fraction left. That fraction is exact wherever the truncation fits an `i64`
+/// (`x − trunc x` is representable for every double); beyond, both saturate alike.
 #[inline]
 pub fn round_i64(x: f64) -> i64 {
     let t = x as i64;
