@@ -321,6 +321,10 @@ const NEIGHBOUR_SKIN_M: f64 = 0.5;
 #[derive(Debug, Default)]
 struct Neighbours {
     made_at: Vec<V2>,
+    /// At least the farthest any bounding circle's centre has moved since `made_at`: the
+    /// sum over steps of the largest move (while it is under half the skin, the lists are
+    /// fresh without looking at every robot).
+    moved_m: f64,
     contact: Vec<Vec<u32>>,
     sonar: Vec<Vec<u32>>,
     radio: Vec<Vec<u32>>,
@@ -880,7 +884,13 @@ impl Sim {
     fn update_neighbours(&mut self) {
         let half = NEIGHBOUR_SKIN_M / 2.0;
         let nb = &self.neighbours;
-        let fresh = nb.made_at.len() == self.bounds.len()
+        let made = nb.made_at.len() == self.bounds.len();
+        // No one can have moved half the skin yet (the bound's margin keeps the exact test
+        // below from answering otherwise): fresh, without the test.
+        if made && nb.moved_m < half - 1e-9 {
+            return;
+        }
+        let fresh = made
             && nb.made_at.iter().zip(&self.bounds).all(|(a, (b, _))| {
                 let (dx, dy) = (a.x - b.x, a.y - b.y);
                 dx * dx + dy * dy <= half * half
@@ -915,6 +925,7 @@ impl Sim {
             nb.grid.place(i, c, r);
         }
         nb.made_at = self.bounds.iter().map(|b| b.0).collect();
+        nb.moved_m = 0.0;
         for lists in [&mut nb.contact, &mut nb.sonar, &mut nb.radio] {
             lists.resize_with(n, Vec::new);
             lists.iter_mut().for_each(Vec::clear);
@@ -1056,6 +1067,8 @@ impl Sim {
         self.scratch = near;
         let mut releasing = std::mem::take(&mut self.scratch_robots);
         releasing.clear();
+        // The largest move of a bounding circle this step (`swept` is at least that).
+        let mut moved_m: f64 = 0.0;
         for (i, p) in proposals.iter_mut().enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];
@@ -1079,8 +1092,13 @@ impl Sim {
                 // (A swap, not a move: the old shape is dropped with the proposals.)
                 std::mem::swap(&mut self.shapes[i], &mut p.shape);
                 self.bounds[i] = p.bound;
+                // (A NaN is kept: then the lists get the exact test.)
+                if p.swept > moved_m || p.swept.is_nan() {
+                    moved_m = p.swept;
+                }
             }
         }
+        self.neighbours.moved_m += moved_m;
         // A contact lasts until the robot is clear of everything by the release distance:
         // pushing again against what it touches is the same contact.
         for &i in &releasing {
@@ -1464,6 +1482,12 @@ mod test {
                     assert!(d > sonar || on(&nb.sonar[i]), "sonar {i}-{j} at {d} m");
                     assert!(d > 3.0 || on(&nb.radio[i]), "radio {i}-{j} at {d} m");
                 }
+            }
+            // The bound that skips the freshness test is one: no robot has moved farther
+            // since the lists were made.
+            for (a, b) in nb.made_at.iter().zip(&sim.bounds) {
+                let d = (a.x - b.0.x).hypot(a.y - b.0.y);
+                assert!(d <= nb.moved_m, "moved {d} m, bound {} m", nb.moved_m);
             }
             // Each list ascending, each neighbour once.
             for lists in [&nb.contact, &nb.sonar, &nb.radio] {
