@@ -155,6 +155,10 @@ pub struct SimRobot {
     pub contacts: u32,
     /// In a contact: stalled against something, and not yet clear of it again.
     in_contact: bool,
+    /// While `path_m` is below this, the robot is surely still farther than the tolerance
+    /// from its goal: it was that much farther when last measured, and its centre has not
+    /// moved more than it drove since (centre mode only; −∞ when not known).
+    far_until_path_m: f64,
     /// Its id.
     pub id: u8,
     /// The simulated controller.
@@ -180,11 +184,21 @@ impl SimRobot {
 
     /// Surely farther than the tolerance from the goal (a test without the square root
     /// that gives the same answer as `goal_error_m() > GOAL_TOL_M` wherever it says yes).
-    fn far_from_goal(&self) -> bool {
+    /// When it is, in centre mode, it also says until when it will surely stay so:
+    /// `far_until_path_m`.
+    fn far_from_goal(&mut self) -> bool {
         let p = self.judged_point();
         let (dx, dy) = (p[0] - self.goal[0], p[1] - self.goal[1]);
         let margin = GOAL_TOL_M * (1.0 + 1e-9);
-        dx * dx + dy * dy > margin * margin
+        let d2 = dx * dx + dy * dy;
+        let far = d2 > margin * margin;
+        if far && self.hand_m.is_none() {
+            // The centre moves by its chord each step, |v| dt: what `path_m` adds. Until
+            // it has driven the distance beyond the margin (less 1 nm for rounding), the
+            // test above still says far.
+            self.far_until_path_m = self.path_m + (d2.sqrt() - margin) - 1e-9;
+        }
+        far
     }
 
     /// Distance from the goal.
@@ -567,6 +581,7 @@ impl Sim {
                 reached_at: None,
                 contacts: 0,
                 in_contact: false,
+                far_until_path_m: f64::NEG_INFINITY,
                 disc_turns: turns_of(model),
                 trig: crate::arcos::SinCos::default(),
                 hand_m: scenario
@@ -741,7 +756,7 @@ impl Sim {
         let t_s = (self.now_ms + STEP_MS) as f64 / 1000.0;
         for i in 0..self.robots.len() {
             let r = &mut self.robots[i];
-            if r.far_from_goal() {
+            if r.path_m < r.far_until_path_m || r.far_from_goal() {
                 r.reached_at = None;
             } else if r.goal_error_m() <= GOAL_TOL_M {
                 r.reached_at.get_or_insert(t_s);
@@ -1445,6 +1460,26 @@ mod test {
         assert!(sim.robots.iter().all(|r| r.in_contact));
         assert_eq!(sim.collisions, 2, "one contact each");
         assert!(sim.robots.iter().all(|r| r.contacts == 1));
+    }
+
+    /// The arrival test skips robots surely still far from their goals: every skipped one
+    /// is farther than the tolerance, step after step, in a run where robots arrive, and
+    /// the skip did happen.
+    #[test]
+    fn robots_skipped_by_the_arrival_test_are_far_from_their_goals() {
+        let mut sim = Sim::new(Scenario::load("case1").unwrap(), 1).unwrap();
+        let mut skipped = 0;
+        while !sim.robots.iter().all(|r| r.reached_at.is_some()) {
+            assert!(sim.now_ms < 60_000, "case 1 did not finish");
+            sim.step();
+            for r in &sim.robots {
+                if r.path_m < r.far_until_path_m {
+                    skipped += 1;
+                    assert!(r.goal_error_m() > GOAL_TOL_M, "{} m", r.goal_error_m());
+                }
+            }
+        }
+        assert!(skipped > 100, "{skipped}");
     }
 
     /// Every pair the contact, sonar and radio code must consider is on the lists, step
