@@ -334,29 +334,39 @@ fn sqrt_q16_here(v: u32) -> u32 {
 /// 32-bit words: two bits of the radicand come in per step, the remainder stays below
 /// 2 · root + 1 < 2^25, so nothing is 64-bit (same result as `isqrt_u64(v << 16)`).
 pub const fn sqrt_q16(v: u32) -> u32 {
-    // The radicand v · 2^16 has 48 bits: 24 two-bit digits, the low 8 of them zero.
-    // Skip the leading zero digits.
-    let lz = v.leading_zeros();
-    let mut digit = (32 - lz).div_ceil(2) + 8;
+    if v == 0 {
+        return 0;
+    }
+    // The radicand v · 2^16: v's two-bit digits, then eight zero ones. `v` is shifted so
+    // that its leading digit sits in bits 31–30 (its leading zero digits skipped), and
+    // each step takes the top digit off.
+    let shift = v.leading_zeros() & !1;
+    let mut x = v << shift;
     let (mut rem, mut root) = (0u32, 0u32);
-    while digit > 0 {
-        digit -= 1;
-        // Digit k covers radicand bits 2k+1..2k of v · 2^16, i.e. bits 2k−15..2k−16 of v.
-        let pair = if digit >= 8 {
-            (v >> (2 * digit - 16)) & 0b11
-        } else {
-            0
-        };
-        rem = (rem << 2) | pair;
-        let trial = (root << 2) | 1;
-        if rem >= trial {
-            rem -= trial;
-            root = (root << 1) | 1;
-        } else {
-            root <<= 1;
-        }
+    let mut k = (32 - shift) / 2;
+    while k > 0 {
+        k -= 1;
+        rem = (rem << 2) | (x >> 30);
+        x <<= 2;
+        (rem, root) = sqrt_digit(rem, root);
+    }
+    let mut k = 0;
+    while k < 8 {
+        k += 1;
+        (rem, root) = sqrt_digit(rem << 2, root);
     }
     root
+}
+
+/// One step of [`sqrt_q16`]: the next root bit from the remainder with its new digit in.
+#[inline(always)]
+const fn sqrt_digit(rem: u32, root: u32) -> (u32, u32) {
+    let trial = (root << 2) | 1;
+    if rem >= trial {
+        (rem - trial, (root << 1) | 1)
+    } else {
+        (rem, root << 1)
+    }
 }
 
 /// π/2 in Q16.16.
