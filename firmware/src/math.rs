@@ -330,6 +330,23 @@ fn sqrt_q16_here(v: u32) -> u32 {
     }
 }
 
+/// Below this magnitude [`from_milli_words`] needs no 64-bit product.
+const FROM_MILLI_WORDS_MAX: u32 = 61_000;
+
+/// [`Real::from_milli`] of [`Fx`] on 32-bit words: 4294967 = 65 · 2^16 + 35127, so
+/// `(v · 4294967 + 2^15) >> 16` is `65 v + ((35127 v + 2^15) >> 16)` exactly (the first
+/// part is a multiple of 2^16), and for |v| up to 61 000 both products fit an `i32`: two
+/// multiplies instead of the 64-bit product a Cortex-M0 builds from four. Larger values
+/// take that product.
+#[cfg(any(test, not(target_pointer_width = "64")))]
+fn from_milli_words(v: i32) -> Fx {
+    if v.unsigned_abs() <= FROM_MILLI_WORDS_MAX {
+        Fx(v * 65 + ((v * 35_127 + (1 << 15)) >> FRAC))
+    } else {
+        sat((wide_mul(v, 4_294_967) + (1 << 15)) >> FRAC)
+    }
+}
+
 /// `floor(√(v · 2^16))`, the Q16.16 square root of the Q16.16 `v`, digit by digit on
 /// 32-bit words: two bits of the radicand come in per step, the remainder stays below
 /// 2 · root + 1 < 2^25, so nothing is 64-bit (same result as `isqrt_u64(v << 16)`).
@@ -479,8 +496,15 @@ impl Real for Fx {
     fn from_milli(v: i32) -> Fx {
         // v × 65.536 by multiply and shift (2^32 / 1000 = 4294967.296): no 64-bit
         // division, which a Cortex-M0 does in software. Within half an LSB of exact for
-        // |v| up to 10^6.
-        sat((wide_mul(v, 4_294_967) + (1 << 15)) >> FRAC)
+        // |v| up to 10^6. On 32-bit targets the same value from 32-bit words where it can.
+        #[cfg(target_pointer_width = "64")]
+        {
+            sat((wide_mul(v, 4_294_967) + (1 << 15)) >> FRAC)
+        }
+        #[cfg(not(target_pointer_width = "64"))]
+        {
+            from_milli_words(v)
+        }
     }
     #[cfg_attr(target_pointer_width = "64", inline)]
     fn from_int(v: i32) -> Fx {
@@ -739,6 +763,27 @@ mod test {
             );
             assert_eq!(sqrt_q16_here(v), sqrt_q16(v), "√{v}");
         }
+    }
+
+    #[test]
+    fn from_milli_words_is_the_wide_product() {
+        let wide = |v: i32| sat((i64::from(v) * 4_294_967 + (1 << 15)) >> FRAC);
+        let edge = FROM_MILLI_WORDS_MAX as i32;
+        // Every value of the 32-bit path and past its ends, then some anywhere.
+        let mut vs: Vec<i32> = (-edge - 1000..=edge + 1000).collect();
+        vs.extend([i32::MIN, i32::MIN + 1, i32::MAX, -1_000_000, 1_000_000]);
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            vs.push(x as i32 >> (x >> 59));
+        }
+        for v in vs {
+            assert_eq!(from_milli_words(v), wide(v), "{v}");
+        }
+        // The bound is the largest magnitude whose products cannot overflow.
+        assert!(i64::from(FROM_MILLI_WORDS_MAX) * 35_127 + (1 << 15) <= i64::from(i32::MAX));
     }
 
     #[test]
