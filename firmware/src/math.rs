@@ -207,7 +207,32 @@ pub fn wide_mul_halves(a: i32, b: i32) -> i64 {
 // fifth cheaper; on the Cortex-M parts it would cost flash (+10 % on the M0).
 #[cfg_attr(target_pointer_width = "64", inline)]
 fn sat(v: i64) -> Fx {
-    Fx(v.clamp(i64::from(i32::MIN + 1), i64::from(i32::MAX)) as i32)
+    #[cfg(target_pointer_width = "64")]
+    {
+        Fx(v.clamp(i64::from(i32::MIN + 1), i64::from(i32::MAX)) as i32)
+    }
+    #[cfg(not(target_pointer_width = "64"))]
+    {
+        sat_words(v)
+    }
+}
+
+/// [`sat`] as 32-bit words see it: a value whose high word is its low word's sign is in
+/// range (one compare, where a 32-bit core compares a 64-bit value with each bound in
+/// two); the rest, and `i32::MIN`, go to the nearer bound. On the M0 it makes the basic
+/// operations smaller (2.8 kB less flash) for 1.5 % more instructions per tick (the
+/// compiler then inlines fewer multiplies).
+#[cfg(any(test, not(target_pointer_width = "64")))]
+#[inline]
+fn sat_words(v: i64) -> Fx {
+    let lo = v as i32;
+    if i64::from(lo) == v && lo != i32::MIN {
+        Fx(lo)
+    } else if v < 0 {
+        Fx(i32::MIN + 1)
+    } else {
+        Fx(i32::MAX)
+    }
 }
 
 impl core::fmt::Debug for Fx {
@@ -762,6 +787,30 @@ mod test {
                 "√{v}"
             );
             assert_eq!(sqrt_q16_here(v), sqrt_q16(v), "√{v}");
+        }
+    }
+
+    #[test]
+    fn sat_words_is_the_clamp() {
+        let clamp = |v: i64| Fx(v.clamp(i64::from(i32::MIN + 1), i64::from(i32::MAX)) as i32);
+        let mut vs = vec![i64::MIN, i64::MAX, 0, -1, 1];
+        for edge in [
+            i64::from(i32::MIN),
+            i64::from(i32::MAX),
+            1 << 32,
+            -(1 << 32),
+        ] {
+            vs.extend(edge - 3..=edge + 3);
+        }
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            vs.push(x as i64 >> (x >> 58));
+        }
+        for v in vs {
+            assert_eq!(sat_words(v), clamp(v), "{v}");
         }
     }
 
