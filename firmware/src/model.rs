@@ -228,6 +228,12 @@ impl RobotModel {
 
     /// Convert a SIP distance (in DistConvFactor units) to mm, rounding to nearest.
     pub const fn units_to_mm(&self, units: i32) -> i32 {
+        // One unit per mm (every ARCOS model's factor): the count itself, which is what
+        // the rounded division below gives, without a 64-bit division (a library call of
+        // some 200 instructions on a Cortex-M0, twice per SIP).
+        if self.dist_conv_um == 1000 {
+            return units;
+        }
         let um = units as i64 * self.dist_conv_um as i64;
         div_round(um, 1000) as i32
     }
@@ -270,6 +276,26 @@ const fn div_round(n: i64, d: i64) -> i64 {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn units_to_mm_at_one_mm_per_unit_is_the_rounded_division() {
+        let mut units: Vec<i32> = (-5000..=5000).collect();
+        units.extend([i32::MIN, i32::MIN + 1, i32::MAX, i32::MAX - 1]);
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            units.push(x as i32);
+        }
+        for m in MODELS.iter().filter(|m| m.dist_conv_um == 1000) {
+            for &u in &units {
+                let want = div_round(i64::from(u) * 1000, 1000) as i32;
+                assert_eq!(m.units_to_mm(u), want, "{} {u}", m.subtype);
+            }
+        }
+        assert!(MODELS.iter().any(|m| m.dist_conv_um == 1000));
+    }
 
     #[test]
     fn lookup_by_subtype() {
