@@ -1,6 +1,7 @@
 //! Simulation speed: case 3 to the end, and circle swaps of 10, 100 and 1000 robots for a
 //! fixed stretch of simulated time (the firmware in Q16.16, as scenarios default to, and
-//! for 1000 robots also in f32). Prints the real-time factor and the wall-clock cost
+//! for 1000 robots also in f32); and ten 100-robot swaps side by side against one, for
+//! what memory costs at 1000 robots. Prints the real-time factor and the wall-clock cost
 //! per robot-tick (one robot, one 10 ms step: firmware, controller, sonar, physics), the
 //! best of three runs.
 //! `cargo bench -p host-sim --bench sim_speed`
@@ -105,6 +106,36 @@ fn main() {
     measure(
         "circle swap, 1000 robots",
         || circle_swap(1000, 191.0, 1000.0),
+        Some(10.0),
+    );
+    // The 100-robot swap's first 10 s alone and as ten such circles side by side (100 m
+    // apart, so none sees another): the same work per robot-tick, at 100 and at 1000
+    // robots' worth of memory.
+    measure(
+        "one 100-robot swap, 10 s",
+        || circle_swap(100, 20.0, 300.0),
+        Some(10.0),
+    );
+    measure(
+        "ten 100-robot swaps, 10 s",
+        || {
+            let one = circle_swap(100, 20.0, 300.0);
+            let mut s = one.clone();
+            s.robots = (0..10)
+                .flat_map(|g| {
+                    one.robots.iter().map(move |r| {
+                        let mut r = r.clone();
+                        let dx = 100.0 * f64::from(g);
+                        r.start[0] += dx;
+                        if let Some(goal) = r.goal.as_mut() {
+                            goal[0] += dx;
+                        }
+                        r
+                    })
+                })
+                .collect();
+            s
+        },
         Some(10.0),
     );
     // The same with the f32 firmware (the Cortex-M4F build's number type).
