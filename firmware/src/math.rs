@@ -355,7 +355,7 @@ fn sqrt_q16_here(v: u32) -> u32 {
     }
 }
 
-/// Below this magnitude [`from_milli_words`] needs no 64-bit product.
+/// Up to this magnitude [`from_milli_words`] needs no 64-bit product.
 #[cfg(any(test, not(target_pointer_width = "64")))]
 const FROM_MILLI_WORDS_MAX: u32 = 61_000;
 

@@ -311,7 +311,8 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
 /// the shapes inside them, whose clearance need not be computed. A margin of 1e-9 m keeps
 /// rounding on the safe side, so the answers are those of computing every clearance.
 fn apart(a: (V2, f64), b: (V2, f64), m: f64) -> bool {
-    let s = m.max(0.0) + a.1 + b.1 + 1e-9;
+    // (`m > 0` rather than `m.max(0.0)`: the same for NaN, and cheaper than max.)
+    let s = if m > 0.0 { m } else { 0.0 } + a.1 + b.1 + 1e-9;
     let (dx, dy) = (a.0.x - b.0.x, a.0.y - b.0.y);
     // An infinite (or NaN) `s` gives false here as it is: no pair is that far apart.
     dx * dx + dy * dy > s * s
@@ -1233,7 +1234,10 @@ impl Sim {
                             return;
                         }
                     }
-                    best = best.min(t);
+                    // (`best` is never NaN, and a NaN `t` is no echo, as with `min`.)
+                    if t < best {
+                        best = t;
+                    }
                 });
             }
         }
