@@ -1062,9 +1062,11 @@ impl Sim {
                 let (other_now, other_now_bound) = (&self.shapes[j], self.bounds[j]);
                 let (other_next, other_next_bound) = (&proposals[j].shape, proposals[j].bound);
                 if j > i && !apart(self.bounds[i], other_now_bound, self.min_robot_clearance_m) {
-                    self.min_robot_clearance_m = self
-                        .min_robot_clearance_m
-                        .min(clearance(&self.shapes[i], other_now));
+                    // (A comparison, as `min` but cheaper: a NaN is no new minimum.)
+                    let d = clearance(&self.shapes[i], other_now);
+                    if d < self.min_robot_clearance_m {
+                        self.min_robot_clearance_m = d;
+                    }
                 }
                 // Farther from the other's current bound than its move this step: apart
                 // from both of its bounds, in one test.
