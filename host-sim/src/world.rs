@@ -73,12 +73,15 @@ impl Shape {
         Shape::Poly(vec![a, b])
     }
 
-    fn edges(&self) -> Vec<(V2, V2)> {
-        match self {
-            Shape::Circle { .. } => Vec::new(),
-            Shape::Poly(p) if p.len() == 2 => vec![(p[0], p[1])],
-            Shape::Poly(p) => (0..p.len()).map(|i| (p[i], p[(i + 1) % p.len()])).collect(),
-        }
+    /// The edges, in order (a segment has one; a circle none), without an allocation:
+    /// clearances and rays ask for them at every step.
+    fn edges(&self) -> impl Iterator<Item = (V2, V2)> + '_ {
+        let p: &[V2] = match self {
+            Shape::Circle { .. } => &[],
+            Shape::Poly(p) => p,
+        };
+        let n = if p.len() == 2 { 1 } else { p.len() };
+        (0..n).map(move |i| (p[i], p[(i + 1) % p.len()]))
     }
 
     /// Return a bounding circle (centre, radius), for the spatial index.
@@ -254,8 +257,7 @@ fn clearance_with_polygon(s: &Shape, t: &Shape) -> f64 {
         | (p @ Shape::Poly(_), Shape::Circle { c, r }) => {
             let d = p
                 .edges()
-                .iter()
-                .map(|(a, b)| point_segment(*c, *a, *b))
+                .map(|(a, b)| point_segment(*c, a, b))
                 .fold(f64::INFINITY, f64::min);
             if p.contains(*c) { -(d + r) } else { d - r }
         }
