@@ -831,6 +831,7 @@ impl Sim {
         }
     }
 
+    #[inline(never)]
     fn broadcast(&mut self, from: usize, frame: &[u8]) {
         self.radio_sent += 1;
         let id = self.radio_sent;
@@ -897,6 +898,7 @@ impl Sim {
 
     /// Remake the neighbour lists if someone has moved more than half the skin since they
     /// were made (then no pair can have closed by more than the skin).
+    #[inline(never)]
     fn update_neighbours(&mut self) {
         let half = NEIGHBOUR_SKIN_M / 2.0;
         let nb = &self.neighbours;
@@ -988,6 +990,10 @@ impl Sim {
         self.scratch = near;
     }
 
+    // (Physics, sonar, broadcasts and the neighbour lists are each a function of their
+    // own, not inlined into `step`: a change in one then leaves the others' code as it
+    // was, and profiles name them.)
+    #[inline(never)]
     fn physics(&mut self, now: Instant, dt: f64) {
         let n = self.robots.len();
         let mut proposals = std::mem::take(&mut self.proposals);
@@ -1034,7 +1040,10 @@ impl Sim {
         }
         let mut near = std::mem::take(&mut self.scratch);
         for i in 0..n {
-            let (shape, (c, r)) = (&proposals[i].shape, proposals[i].bound);
+            // (All three as slices of the fleet's length: one bounds check covers a
+            // neighbour's entries in each.)
+            let (props, shapes, bounds) = (&proposals[..n], &self.shapes[..n], &self.bounds[..n]);
+            let (shape, (c, r)) = (&props[i].shape, props[i].bound);
             let mut hit = false;
             near.clear();
             if !self.obstacles.is_empty() {
@@ -1059,18 +1068,18 @@ impl Sim {
             for &j in &self.neighbours.contact[i] {
                 let j = j as usize;
                 // Against the other's proposal and its current pose: neither may overlap.
-                let (other_now, other_now_bound) = (&self.shapes[j], self.bounds[j]);
-                let (other_next, other_next_bound) = (&proposals[j].shape, proposals[j].bound);
-                if j > i && !apart(self.bounds[i], other_now_bound, self.min_robot_clearance_m) {
+                let (other_now, other_now_bound) = (&shapes[j], bounds[j]);
+                let (other_next, other_next_bound) = (&props[j].shape, props[j].bound);
+                if j > i && !apart(bounds[i], other_now_bound, self.min_robot_clearance_m) {
                     // (A comparison, as `min` but cheaper: a NaN is no new minimum.)
-                    let d = clearance(&self.shapes[i], other_now);
+                    let d = clearance(&shapes[i], other_now);
                     if d < self.min_robot_clearance_m {
                         self.min_robot_clearance_m = d;
                     }
                 }
                 // Farther from the other's current bound than its move this step: apart
                 // from both of its bounds, in one test.
-                if apart((c, r), other_now_bound, proposals[j].swept)
+                if apart((c, r), other_now_bound, props[j].swept)
                     || apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0)
                 {
                     continue;
@@ -1157,6 +1166,7 @@ impl Sim {
 
     /// One sonar reading for robot `i`'s disc, mm (None = the reading was lost); `facing`
     /// is the unit vector of the robot's heading.
+    #[inline(never)]
     fn sonar(&mut self, i: usize, disc: usize, facing: V2) -> Option<u16> {
         let noise = &self.scenario.noise;
         let (dropout, specular_deg, sigma_m) = (
