@@ -629,11 +629,15 @@ mod test {
     const DIVS: [(u32, Div); 4] = [(72, div72), (42, div42), (20, div20), (6, div6)];
 
     /// A small deterministic generator for the exhaustive-ish tests below.
-    fn xorshift(state: &mut u64) -> u32 {
+    fn xorshift64(state: &mut u64) -> u64 {
         *state ^= *state << 13;
         *state ^= *state >> 7;
         *state ^= *state << 17;
-        (*state >> 16) as u32
+        *state
+    }
+
+    fn xorshift(state: &mut u64) -> u32 {
+        (xorshift64(state) >> 16) as u32
     }
 
     #[test]
@@ -803,11 +807,9 @@ mod test {
         ] {
             vs.extend(edge - 3..=edge + 3);
         }
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut st = 0x9e37_79b9_7f4a_7c15u64;
         for _ in 0..100_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
+            let x = xorshift64(&mut st);
             vs.push(x as i64 >> (x >> 58));
         }
         for v in vs {
@@ -822,11 +824,9 @@ mod test {
         // Every value of the 32-bit path and past its ends, then some anywhere.
         let mut vs: Vec<i32> = (-edge - 1000..=edge + 1000).collect();
         vs.extend([i32::MIN, i32::MIN + 1, i32::MAX, -1_000_000, 1_000_000]);
-        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut st = 0x2545_f491_4f6c_dd1du64;
         for _ in 0..100_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
+            let x = xorshift64(&mut st);
             vs.push(x as i32 >> (x >> 59));
         }
         for v in vs {
