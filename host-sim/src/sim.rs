@@ -272,21 +272,24 @@ pub struct Sim {
     ticked: Vec<usize>,
 }
 
-/// The sonar's cone: 30° wide, echoes up to 5 m.
+/// The sonar's cone: 30° wide (its half-angle, and that angle's tan and 1 / cos: the
+/// cone filter's constants), echoes up to 5 m.
+#[cfg(test)]
 const SONAR_HALF_CONE_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 const SONAR_REACH_M: f64 = 5.0;
+const SONAR_HALF_CONE_TAN: f64 = 0.267_949_192_431_122_7;
+const SONAR_HALF_CONE_SEC: f64 = 1.035_276_180_410_083;
 
 /// Can a ray from `o` within the sonar's half-cone of the unit `axis`, no longer than
-/// its reach, touch the disc `(c, r)`? Exact up to a tiny margin on the safe side: the
-/// disc meets the cone when the angle between the axis and `c − o` is at most the
-/// half-cone plus the disc's angular radius β (sin β = r / d); in cosines, with
-/// `along = (c − o)·axis`: `along ≥ cos h · √(d² − r²) − sin h · r`.
+/// its reach, touch the disc `(c, r)`? A test that may say yes too often, never no too
+/// often (the rays cast after it decide the echo): a disc meeting the cone has its centre
+/// within `r` of the cone, so on the inner side of both cone edges pushed out by `r`,
+/// `|lateral| <= along · tan h + r / cos h`, and within reach + r of the apex.
 fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
     let (vx, vy) = (c.x - o.x, c.y - o.y);
     let along = vx * axis.x + vy * axis.y;
-    // Half of the neighbours are behind the sensor: tell them first, from `along` alone.
-    // (With the apex inside the disc, |along| <= |c − o| <= r up to rounding, far inside
-    // the 1e-9 margin, so this answers as the full test below does.)
+    // Half of the neighbours are behind the sensor: tell them first, from `along` alone
+    // (a disc that reaches the cone has a point with `along >= 0`).
     if along < -r - 1e-9 {
         return false;
     }
@@ -295,16 +298,9 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
     if d2 > reach * reach {
         return false;
     }
-    if d2 <= r * r {
-        return true;
-    }
-    // Behind the apex by more than the radius: every point of the disc is more than 90°
-    // off the axis, far outside the cone.
-    if along < -r {
-        return false;
-    }
-    let (sin_h, cos_h) = SONAR_HALF_CONE_RAD.sin_cos();
-    along >= cos_h * (d2 - r * r).sqrt() - sin_h * r - 1e-9 * (1.0 + d2.sqrt())
+    let lateral = vx * axis.y - vy * axis.x;
+    // (1 nm for rounding, at these metre scales.)
+    lateral.abs() <= along * SONAR_HALF_CONE_TAN + r * SONAR_HALF_CONE_SEC + 1e-9
 }
 
 /// Are the bounding circles `a` and `b` more than `m` (>= 0) apart, for sure? Then so are
@@ -1365,6 +1361,8 @@ mod test {
 
     #[test]
     fn in_cone_keeps_every_disc_a_ray_of_the_cone_can_reach() {
+        assert!((SONAR_HALF_CONE_TAN - SONAR_HALF_CONE_RAD.tan()).abs() < 1e-15);
+        assert!((SONAR_HALF_CONE_SEC - 1.0 / SONAR_HALF_CONE_RAD.cos()).abs() < 1e-15);
         // The cone filter may keep too much, never too little: any disc that one of 241
         // rays across the 30° cone meets within the 5 m reach is kept. Discs are placed
         // all around the apex, near the cone's edges, behind it, and over the apex.
