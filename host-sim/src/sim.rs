@@ -1189,15 +1189,12 @@ impl Sim {
         let mut near = std::mem::take(&mut self.scratch);
         let mut others = std::mem::take(&mut self.scratch_robots);
         others.clear();
-        others.extend(
-            self.neighbours.sonar[i]
-                .iter()
-                .map(|&j| j as usize)
-                .filter(|&j| {
-                    let (c, r) = self.bounds[j];
-                    in_cone(o, axis, c, r)
-                }),
-        );
+        for &j in &self.neighbours.sonar[i] {
+            let (c, r) = self.bounds[j as usize];
+            if in_cone(o, axis, c, r) {
+                others.push(j as usize);
+            }
+        }
         near.clear();
         if !self.obstacles.is_empty() {
             // The sector's bounding box: the apex and points along the 5 m arc, widened by
