@@ -245,10 +245,6 @@ proptest! {
         let f = avoider::<f32>(model, 1).step(&s.f32());
         prop_assert_eq!((f.mu.left, f.mu.right), sides_every_reading(model, &s.f32()));
     }
-}
-
-proptest! {
-    #![proptest_config(Config { cases: 3000, ..cfg() })]
 
     #[test]
     fn goal_visible_is_that_of_every_ray(s in arb_scene(), at in any::<bool>()) {
