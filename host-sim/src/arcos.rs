@@ -92,6 +92,10 @@ pub struct SimPioneer {
     rotate: Rotate,
     /// Independent-wheel targets (VEL2), m/s, when that family is active.
     wheels: Option<(f64, f64)>,
+    /// Until when [`SimPioneer::step`] may return the velocities unchanged without working
+    /// them out (None: work them out). Set by a step that found both at their targets in
+    /// velocity mode; dropped by every packet (any command may change a target).
+    steady_until: Option<Instant>,
     last_packet: Option<Instant>,
     next_sip: Instant,
     next_fire: Instant,
@@ -143,6 +147,7 @@ impl SimPioneer {
             translate: Translate::Vel(0.0),
             rotate: Rotate::Vel(0.0),
             wheels: None,
+            steady_until: None,
             e_stop: false,
             vel: 0.0,
             rot_vel: 0.0,
@@ -207,6 +212,7 @@ impl SimPioneer {
 
     /// The client went away (a dropped socket): like CLOSE.
     pub fn disconnect(&mut self) {
+        self.steady_until = None;
         self.state = ServerState::WaitSync0;
         self.reset_session();
         self.rx.clear();
@@ -259,6 +265,7 @@ impl SimPioneer {
         let Ok(cmd) = Command::parse_parts(id, data) else {
             return;
         };
+        self.steady_until = None;
         self.last_packet = Some(now);
         match self.state {
             ServerState::WaitSync0 | ServerState::WaitSync1 | ServerState::WaitSync2 => {
@@ -451,7 +458,15 @@ impl SimPioneer {
     /// the wheel motion to apply to the true pose over `dt_s`: (v m/s, ω rad/s).
     #[inline]
     pub fn step(&mut self, now: Instant, dt_s: f64) -> (f64, f64) {
+        // Nothing has changed since a step that found both velocities at their targets,
+        // and the watchdog has not come due: this step would find the same.
+        if self.steady_until.is_some_and(|t| now <= t) {
+            return (self.vel, self.rot_vel);
+        }
         let open = self.state == ServerState::Open;
+        // (Before a MOVE's bookkeeping below may end it.)
+        let velocity_mode =
+            matches!(self.translate, Translate::Vel(_)) && matches!(self.rotate, Rotate::Vel(_));
         let watchdog = open
             && self
                 .last_packet
@@ -509,6 +524,16 @@ impl SimPioneer {
                 self.translate = Translate::Vel(0.0);
             }
         }
+        // At both targets (to the bit) in velocity mode: the next steps give the same
+        // until a packet comes (it drops this) or, if open and not yet tripped, the
+        // watchdog comes due (later than `last_packet + WATCHDOG`).
+        let steady = velocity_mode
+            && self.vel.to_bits() == v_target.to_bits()
+            && self.rot_vel.to_bits() == w_target.to_bits();
+        self.steady_until = steady.then(|| match self.last_packet {
+            Some(t) if open && !watchdog => t + WATCHDOG,
+            _ => Instant::from_millis(u64::MAX),
+        });
         (self.vel, self.rot_vel)
     }
 
@@ -805,6 +830,81 @@ mod test {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_steady_step_is_the_worked_out_step() {
+        // Two controllers fed the same random commands at random times, with watchdog
+        // gaps; the reference works every step out (its shortcut cleared before each).
+        // Both must give the same velocities and odometry, bit for bit, every step.
+        use rand::{Rng, SeedableRng};
+        let send = |p: &mut SimPioneer, now: Instant, cmd: Command<'_>| {
+            let mut buf = [0u8; 64];
+            let n = cmd.emit(&mut buf).unwrap();
+            p.receive(now, &buf[..n]);
+        };
+        let mut shortcuts = 0;
+        for seed in 0..20u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let model = if seed % 2 == 0 {
+                &firmware::model::P3DX_SH
+            } else {
+                &firmware::model::P3AT_SH
+            };
+            let new = || SimPioneer::new(model, "t", OdometryNoise::default(), seed);
+            let (mut fast, mut reference) = (new(), new());
+            let mut t_ms = 0u64;
+            for step in 0..6_000 {
+                let now = Instant::from_millis(t_ms);
+                let mut cmds: Vec<Command<'static>> = Vec::new();
+                if step == 5 {
+                    cmds.extend([Command::SYNC0, Command::SYNC1, Command::SYNC2]);
+                    cmds.extend([Command::Open(None), Command::Enable(true)]);
+                } else if step > 5 && rng.gen_bool(0.08) {
+                    let v = rng.gen_range(-900..900i16);
+                    cmds.push(match rng.gen_range(0..13) {
+                        0..=2 => Command::Vel { vel_mm_s: v },
+                        3..=4 => Command::RotVel {
+                            rot_vel_deg_s: v / 10,
+                        },
+                        5 => Command::Vel2 {
+                            left: (v / 10) as i8,
+                            right: (v / 12) as i8,
+                        },
+                        6 => Command::Head { heading_deg: v },
+                        7 => Command::Move { dist_mm: v },
+                        8 => Command::Stop,
+                        9 => Command::EStop,
+                        10 => Command::SetMaxVel { vel_mm_s: v.abs() },
+                        11 => Command::SetAccel {
+                            accel_mm_s2: v.abs(),
+                        },
+                        _ => Command::Enable(v > -600),
+                    });
+                }
+                for c in cmds {
+                    send(&mut fast, now, c);
+                    send(&mut reference, now, c);
+                }
+                shortcuts += usize::from(fast.steady_until.is_some_and(|t| now <= t));
+                reference.steady_until = None;
+                let (a, b) = (fast.step(now, 0.01), reference.step(now, 0.01));
+                assert_eq!(
+                    (a.0.to_bits(), a.1.to_bits()),
+                    (b.0.to_bits(), b.1.to_bits()),
+                    "seed {seed} step {step}"
+                );
+                fast.integrate_odometry(a.0, a.1, 0.01);
+                reference.integrate_odometry(b.0, b.1, 0.01);
+                assert_eq!(fast.odo, reference.odo, "seed {seed} step {step}");
+                assert_eq!(fast.watchdog_trips, reference.watchdog_trips);
+                // Mostly 10 ms steps; now and then a silence past the watchdog.
+                t_ms += if rng.gen_bool(0.002) { 2_500 } else { 10 };
+            }
+        }
+        // The shortcut was taken in a good part of the steps (about a fifth here: the
+        // commands come often, and MOVE and HEAD never take it).
+        assert!(shortcuts > 20 * 6_000 / 10, "{shortcuts}");
     }
 
     #[test]

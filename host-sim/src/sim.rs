@@ -513,6 +513,11 @@ impl Sim {
         let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
         let c = &scenario.controller;
         let mut robots = Vec::new();
+        // Room for the first samples of each trace (a run's first 12.8 s, 8 kB a robot):
+        // short runs then do not grow their traces (3 instructions per robot-tick in the
+        // 10 s of the 1000-robot bench). Longer runs grow them as they go.
+        let limit_samples = scenario.time_limit_s * 1000.0 / SAMPLE_MS as f64 + 1.0;
+        let trace_capacity = limit_samples.clamp(1.0, 128.0) as usize;
         // One sonar turn table per model, shared by its robots.
         let mut disc_turns: Vec<(&'static RobotModel, DiscTurns)> = Vec::new();
         let mut turns_of = |model: &'static RobotModel| {
@@ -573,7 +578,7 @@ impl Sim {
                 pose: start,
                 start,
                 goal: goals[i],
-                trace: Vec::new(),
+                trace: Vec::with_capacity(trace_capacity),
                 path_m: 0.0,
                 reached_at: None,
                 contacts: 0,
