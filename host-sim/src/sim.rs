@@ -208,15 +208,14 @@ impl SimRobot {
     }
 }
 
-/// Where a robot's wheels would take it this step.
+/// Where a robot's wheels would take it this step (its footprint there and that
+/// footprint's bounding circle are in `Sim::next_shapes` and `Sim::next_bounds`).
 #[derive(Debug)]
 struct Proposal {
     pose: (f64, f64, f64),
     /// The wheels' motion, m/s and rad/s.
     v: f64,
     w_wheels: f64,
-    shape: Shape,
-    bound: (V2, f64),
     /// How far the bounding circle reaches out beyond the current one: centre moved plus
     /// radius grown (with a margin for rounding).
     swept: f64,
@@ -269,6 +268,11 @@ pub struct Sim {
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
+    /// Each robot's footprint and bounding circle where its proposal would take it: the
+    /// next `shapes` and `bounds`, which the two sets swap with once the step is decided
+    /// (and back, for the robots that stay).
+    next_shapes: Vec<Shape>,
+    next_bounds: Vec<(V2, f64)>,
     ticked: Vec<usize>,
 }
 
@@ -646,6 +650,8 @@ impl Sim {
             scratch_robots: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
+            next_shapes: Vec::new(),
+            next_bounds: Vec::new(),
             ticked: Vec::new(),
         })
         .map(|mut sim: Sim| {
@@ -655,6 +661,8 @@ impl Sim {
                 .map(|i| sim.shape_of(i, sim.robots[i].pose))
                 .collect();
             sim.bounds = sim.shapes.iter().map(Shape::bound).collect();
+            sim.next_shapes = sim.shapes.clone();
+            sim.next_bounds = sim.bounds.clone();
             sim
         })
     }
@@ -1029,12 +1037,12 @@ impl Sim {
             let now_bound = self.bounds[i];
             let (dx, dy) = (bound.0.x - now_bound.0.x, bound.0.y - now_bound.0.y);
             let swept = (dx * dx + dy * dy).sqrt() + (bound.1 - now_bound.1).abs() + 1e-7;
+            self.next_shapes[i] = shape;
+            self.next_bounds[i] = bound;
             proposals.push(Proposal {
                 pose: next,
                 v,
                 w_wheels,
-                shape,
-                bound,
                 swept,
                 blocked: false,
             });
@@ -1044,7 +1052,8 @@ impl Sim {
             // (All three as slices of the fleet's length: one bounds check covers a
             // neighbour's entries in each.)
             let (props, shapes, bounds) = (&proposals[..n], &self.shapes[..n], &self.bounds[..n]);
-            let (shape, (c, r)) = (&props[i].shape, props[i].bound);
+            let (next_shapes, next_bounds) = (&self.next_shapes[..n], &self.next_bounds[..n]);
+            let (shape, (c, r)) = (&next_shapes[i], next_bounds[i]);
             let mut hit = false;
             near.clear();
             if !self.obstacles.is_empty() {
@@ -1070,7 +1079,7 @@ impl Sim {
                 let j = j as usize;
                 // Against the other's proposal and its current pose: neither may overlap.
                 let (other_now, other_now_bound) = (&shapes[j], bounds[j]);
-                let (other_next, other_next_bound) = (&props[j].shape, props[j].bound);
+                let (other_next, other_next_bound) = (&next_shapes[j], next_bounds[j]);
                 if j > i && !apart(bounds[i], other_now_bound, self.min_robot_clearance_m) {
                     // (A comparison, as `min` but cheaper: a NaN is no new minimum.)
                     let d = clearance(&shapes[i], other_now);
@@ -1097,7 +1106,11 @@ impl Sim {
         releasing.clear();
         // The largest move of a bounding circle this step (`swept` is at least that).
         let mut moved_m: f64 = 0.0;
-        for (i, p) in proposals.iter_mut().enumerate() {
+        // Everyone takes their next footprint; the blocked robots below take their own
+        // back.
+        std::mem::swap(&mut self.shapes, &mut self.next_shapes);
+        std::mem::swap(&mut self.bounds, &mut self.next_bounds);
+        for (i, p) in proposals.iter().enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];
             if p.blocked {
@@ -1108,6 +1121,8 @@ impl Sim {
                 r.in_contact = true;
                 r.pioneer.stalled = true;
                 r.pioneer.integrate_odometry(0.0, 0.0, dt);
+                std::mem::swap(&mut self.shapes[i], &mut self.next_shapes[i]);
+                self.bounds[i] = self.next_bounds[i];
             } else {
                 if r.in_contact {
                     releasing.push(i);
@@ -1117,9 +1132,6 @@ impl Sim {
                 r.path_m += (v * dt).abs();
                 r.pose = next;
                 r.pioneer.integrate_odometry(v, w, dt);
-                // (A swap, not a move: the old shape is dropped with the proposals.)
-                std::mem::swap(&mut self.shapes[i], &mut p.shape);
-                self.bounds[i] = p.bound;
                 // (A NaN is kept: then the lists get the exact test.)
                 if p.swept > moved_m || p.swept.is_nan() {
                     moved_m = p.swept;
