@@ -609,10 +609,15 @@ impl SimPioneer {
     /// the SIP is built out of line.)
     #[inline]
     pub fn poll_sip(&mut self, now: Instant) {
-        if self.state != ServerState::Open || now < self.next_sip {
-            return;
+        if self.sip_due(now) {
+            self.send_sip(now);
         }
-        self.send_sip(now);
+    }
+
+    /// Would [`SimPioneer::poll_sip`] send a SIP at `now`?
+    #[inline]
+    pub fn sip_due(&self, now: Instant) -> bool {
+        self.state == ServerState::Open && now >= self.next_sip
     }
 
     #[inline(never)]

@@ -268,6 +268,9 @@ pub struct Sim {
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
+    /// The robots whose controllers have sonar to fire, a SIP to send or bytes for the
+    /// firmware this step, ascending.
+    busy: Vec<usize>,
     /// Each robot's footprint and bounding circle where its proposal would take it: the
     /// next `shapes` and `bounds`, which the two sets swap with once the step is decided
     /// (and back, for the robots that stay).
@@ -650,6 +653,7 @@ impl Sim {
             scratch_robots: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
+            busy: Vec::new(),
             next_shapes: Vec::new(),
             next_bounds: Vec::new(),
             ticked: Vec::new(),
@@ -760,19 +764,12 @@ impl Sim {
             }
             self.due[i] = self.robots[i].brain.poll_at();
         }
-        // 2. Pioneer physics, sonar, SIPs → firmware.
+        // 2. Pioneer physics (and arrival), then sonar and SIPs → firmware for the robots
+        // whose controllers have something to do.
         self.physics(now, dt);
-        // (Arrival is judged on the pose after this step's motion, at the step's end.)
         let t_s = (self.now_ms + STEP_MS) as f64 / 1000.0;
-        for i in 0..self.robots.len() {
-            let r = &mut self.robots[i];
-            if r.path_m < r.far_until_path_m || r.far_from_goal() {
-                r.reached_at = None;
-            } else if r.goal_error_m() <= GOAL_TOL_M {
-                r.reached_at.get_or_insert(t_s);
-            } else {
-                r.reached_at = None;
-            }
+        let busy = std::mem::take(&mut self.busy);
+        for &i in &busy {
             if self.robots[i].pioneer.sonar_pending(now) {
                 let due = self.robots[i].pioneer.sonar_due(now);
                 if !due.is_empty() {
@@ -798,6 +795,7 @@ impl Sim {
                 self.due[i] = Instant::ZERO;
             }
         }
+        self.busy = busy;
         // 3. Radio deliveries due now, in (time, send order).
         let (robots, due, delivered) = (&mut self.robots, &mut self.due, &mut self.radio_delivered);
         self.air.deliver(self.now_ms, |to, frame| {
@@ -1110,6 +1108,10 @@ impl Sim {
         // back.
         std::mem::swap(&mut self.shapes, &mut self.next_shapes);
         std::mem::swap(&mut self.bounds, &mut self.next_bounds);
+        // (Arrival is judged on the pose after this step's motion, at the step's end.)
+        let t_s = (self.now_ms + STEP_MS) as f64 / 1000.0;
+        let mut busy = std::mem::take(&mut self.busy);
+        busy.clear();
         for (i, p) in proposals.iter().enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             let r = &mut self.robots[i];
@@ -1137,7 +1139,22 @@ impl Sim {
                     moved_m = p.swept;
                 }
             }
+            // While the robot's state is at hand: its arrival, and whether its controller
+            // has sonar to fire, a SIP to send or bytes to hand over this step (the rest
+            // of the step visits only those robots).
+            if r.path_m < r.far_until_path_m || r.far_from_goal() {
+                r.reached_at = None;
+            } else if r.goal_error_m() <= GOAL_TOL_M {
+                r.reached_at.get_or_insert(t_s);
+            } else {
+                r.reached_at = None;
+            }
+            let c = &r.pioneer;
+            if c.sonar_pending(now) || c.sip_due(now) || c.has_output() {
+                busy.push(i);
+            }
         }
+        self.busy = busy;
         self.neighbours.moved_m += moved_m;
         // A contact lasts until the robot is clear of everything by the release distance:
         // pushing again against what it touches is the same contact.
