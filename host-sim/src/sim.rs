@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::arcos::{OdometryNoise, SimPioneer};
 use crate::scenario::{Obstacle, Scenario};
-use crate::world::{Grid, Shape, V2, clearance, footprint};
+use crate::world::{Grid, Shape, StaticGrid, V2, clearance, footprint};
 
 /// The simulation step.
 pub const STEP_MS: u64 = 10;
@@ -232,7 +232,7 @@ pub struct Sim {
     /// Robots, in scenario order.
     pub robots: Vec<SimRobot>,
     obstacles: Vec<Shape>,
-    obstacle_grid: Grid,
+    obstacle_grid: StaticGrid,
     rng: ChaCha8Rng,
     /// Frames in flight, delivered in (time, send order).
     air: crate::air::Air,
@@ -623,11 +623,8 @@ impl Sim {
                 }
             })
             .collect();
-        let mut obstacle_grid = Grid::new(2.0);
-        for (i, o) in obstacles.iter().enumerate() {
-            let (c, r) = o.bound();
-            obstacle_grid.place(i, c, r);
-        }
+        let boxes: Vec<(V2, V2)> = obstacles.iter().map(Shape::aabb).collect();
+        let obstacle_grid = StaticGrid::new(&boxes, 2.0);
         Ok(Sim {
             scenario,
             seed,
@@ -1055,7 +1052,12 @@ impl Sim {
             let mut hit = false;
             near.clear();
             if !self.obstacles.is_empty() {
-                self.obstacle_grid.query(c, r + 0.1, &mut near);
+                // Every obstacle that could touch the footprint or be nearer than the
+                // smallest clearance so far lies within the bounding circle widened by
+                // that (infinite before the first: then everything is looked at).
+                let h = r + self.min_obstacle_clearance_m.max(0.1);
+                let (lo, hi) = (V2::new(c.x - h, c.y - h), V2::new(c.x + h, c.y + h));
+                self.obstacle_grid.query_box(lo, hi, &mut near);
             }
             for &o in &near {
                 // Bounding circles farther apart than the smallest clearance so far: no
@@ -1182,8 +1184,9 @@ impl Sim {
         if !self.obstacles.is_empty() {
             let mut near = std::mem::take(&mut self.scratch);
             near.clear();
-            self.obstacle_grid
-                .query(bound.0, bound.1 + reach + 0.1, &mut near);
+            let (c, h) = (bound.0, bound.1 + reach + 0.1);
+            let (lo, hi) = (V2::new(c.x - h, c.y - h), V2::new(c.x + h, c.y + h));
+            self.obstacle_grid.query_box(lo, hi, &mut near);
             for &o in &near {
                 if !apart(bound, self.obstacle_bounds[o], reach) {
                     d = d.min(clearance(shape, &self.obstacles[o]));
@@ -1247,7 +1250,7 @@ impl Sim {
                 V2::new(lo.x - pad, lo.y - pad),
                 V2::new(hi.x + pad, hi.y + pad),
             );
-            self.obstacle_grid.query_box_unsorted(lo, hi, &mut near);
+            self.obstacle_grid.query_box(lo, hi, &mut near);
             near.retain(|&k| {
                 let (c, r) = self.obstacle_bounds[k];
                 in_cone(o, axis, c, r)

@@ -35,8 +35,8 @@ impl V2 {
     pub fn norm(self) -> f64 {
         self.x.hypot(self.y)
     }
-    fn rot(self, a: f64) -> V2 {
-        let (s, c) = a.sin_cos();
+    /// Turned by the angle whose (sin, cos) is `(s, c)`.
+    fn turned(self, (s, c): (f64, f64)) -> V2 {
         V2::new(c * self.x - s * self.y, s * self.x + c * self.y)
     }
 }
@@ -65,7 +65,9 @@ impl Shape {
             V2::new(hw, hh),
             V2::new(-hw, hh),
         ];
-        Shape::Poly(pts.iter().map(|p| p.rot(angle_rad).add(c)).collect())
+        // (One sine and cosine for the four corners.)
+        let turn = angle_rad.sin_cos();
+        Shape::Poly(pts.iter().map(|p| p.turned(turn).add(c)).collect())
     }
 
     /// A wall segment.
@@ -97,6 +99,25 @@ impl Shape {
                 let r = p.iter().map(|q| q.sub(c).norm()).fold(0.0, f64::max);
                 (c, r)
             }
+        }
+    }
+
+    /// The axis-aligned box around the shape: its lowest and highest corners.
+    pub fn aabb(&self) -> (V2, V2) {
+        match self {
+            Shape::Circle { c, r } => (V2::new(c.x - r, c.y - r), V2::new(c.x + r, c.y + r)),
+            Shape::Poly(p) => p.iter().fold(
+                (
+                    V2::new(f64::INFINITY, f64::INFINITY),
+                    V2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+                ),
+                |(lo, hi), q| {
+                    (
+                        V2::new(lo.x.min(q.x), lo.y.min(q.y)),
+                        V2::new(hi.x.max(q.x), hi.y.max(q.y)),
+                    )
+                },
+            ),
         }
     }
 
@@ -444,6 +465,115 @@ impl Grid {
     }
 }
 
+/// A grid over things that never move (the obstacles): each is listed in every cell its
+/// axis-aligned box covers, so a query looks at the cells its own box covers, however
+/// long a wall is ([`Grid`] widens every query by the largest item's radius, which for a
+/// room's walls is half the room).
+#[derive(Debug, Clone, Default)]
+pub struct StaticGrid {
+    inv_cell: f64,
+    origin: (i32, i32),
+    size: (i32, i32),
+    cells: Vec<Vec<usize>>,
+    /// Per item, the last query that listed it (a wall is in many of a query's cells).
+    seen: Vec<u32>,
+    query: u32,
+}
+
+impl StaticGrid {
+    /// A grid of `cell_m` cells over items with these boxes (lowest, highest corner); an
+    /// item's id is its index. Items with a box that is not finite are left out.
+    pub fn new(boxes: &[(V2, V2)], cell_m: f64) -> Self {
+        let inv_cell = 1.0 / cell_m;
+        let key = |p: V2| (floor_i32(p.x * inv_cell), floor_i32(p.y * inv_cell));
+        let finite = |b: &(V2, V2)| [b.0.x, b.0.y, b.1.x, b.1.y].iter().all(|v| v.is_finite());
+        // (Item, lowest cell, highest cell.)
+        type Cell = (i32, i32);
+        let keys: Vec<(usize, Cell, Cell)> = boxes
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| finite(b))
+            .map(|(i, b)| (i, key(b.0), key(b.1)))
+            .collect();
+        let Some(x0) = keys.iter().map(|k| k.1.0).min() else {
+            return StaticGrid {
+                inv_cell,
+                ..StaticGrid::default()
+            };
+        };
+        let y0 = keys.iter().map(|k| k.1.1).min().unwrap_or(x0);
+        let x1 = keys.iter().map(|k| k.2.0).max().unwrap_or(x0);
+        let y1 = keys.iter().map(|k| k.2.1).max().unwrap_or(y0);
+        let size = (x1 - x0 + 1, y1 - y0 + 1);
+        let mut cells = vec![Vec::new(); (size.0 as usize) * (size.1 as usize)];
+        for (i, lo, hi) in keys {
+            for gy in lo.1..=hi.1 {
+                for gx in lo.0..=hi.0 {
+                    cells[((gy - y0) * size.0 + (gx - x0)) as usize].push(i);
+                }
+            }
+        }
+        StaticGrid {
+            inv_cell,
+            origin: (x0, y0),
+            size,
+            cells,
+            seen: vec![0; boxes.len()],
+            query: 0,
+        }
+    }
+
+    /// Every item whose box meets the box `lo`..`hi` (and maybe some more in the same
+    /// cells), ascending, without repeats.
+    pub fn query_box(&mut self, lo: V2, hi: V2, out: &mut Vec<usize>) {
+        out.clear();
+        if self.cells.is_empty() {
+            return;
+        }
+        let (ox, oy) = self.origin;
+        let (w, h) = self.size;
+        // (An infinite box is clamped to the whole grid first; a NaN one finds nothing.)
+        let key = |v: f64| floor_i32(v.clamp(-1e9, 1e9) * self.inv_cell);
+        let span = |a: f64, b: f64, o: i32, n: i32| {
+            if a.is_nan() || b.is_nan() {
+                (1, 0)
+            } else {
+                (key(a).max(o) - o, key(b).min(o + n - 1) - o)
+            }
+        };
+        let ((x0, x1), (y0, y1)) = (span(lo.x, hi.x, ox, w), span(lo.y, hi.y, oy, h));
+        if x0 == x1 && y0 == y1 {
+            // One cell: its list is ascending, without repeats.
+            if let Some(cell) = self.cells.get((y0 * w + x0) as usize) {
+                out.extend_from_slice(cell);
+            }
+            return;
+        }
+        self.query = self.query.wrapping_add(1);
+        if self.query == 0 {
+            // (Once in 4 billion queries: no stale mark may match.)
+            self.seen.iter_mut().for_each(|s| *s = 0);
+            self.query = 1;
+        }
+        for gy in y0..=y1 {
+            for gx in x0..=x1 {
+                let Some(cell) = self.cells.get((gy * w + gx) as usize) else {
+                    continue;
+                };
+                for &i in cell {
+                    if let Some(s) = self.seen.get_mut(i)
+                        && *s != self.query
+                    {
+                        *s = self.query;
+                        out.push(i);
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+    }
+}
+
 /// The smallest distance between any two of `points` (`hypot` of their differences), or
 /// infinity for fewer than two, without looking at every pair: the points are hashed into
 /// square cells, and only pairs in neighbouring cells are measured. A closest pair no
@@ -664,6 +794,87 @@ mod test {
         assert!(clearance(&b, &r3) < 0.0);
         // Head-on incidence is 0, grazing is near π/2.
         assert!(b.incidence(V2::new(1.8, 0.0), V2::new(1.0, 0.0)) < 1e-6);
+    }
+
+    #[test]
+    fn static_grid_lists_every_shape_near_a_box_once_in_order() {
+        // Walls, boxes and discs at random; queries at random, some outside, some
+        // infinite. Every shape with a point inside the query box (here: the point of the
+        // shape nearest the box's centre) must be listed; the list ascends, without
+        // repeats. The shapes are tested by their own edges and discs, not their boxes.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..40 {
+            let shapes: Vec<Shape> = (0..rng.gen_range(0..30))
+                .map(|_| {
+                    let c = V2::new(rng.gen_range(-20.0..20.0), rng.gen_range(-20.0..20.0));
+                    match rng.gen_range(0..3) {
+                        0 => Shape::segment(
+                            c,
+                            c.add(V2::new(
+                                rng.gen_range(-15.0..15.0),
+                                rng.gen_range(-15.0..15.0),
+                            )),
+                        ),
+                        1 => Shape::rect(
+                            c,
+                            rng.gen_range(0.1..3.0),
+                            rng.gen_range(0.1..3.0),
+                            rng.gen_range(-3.2..3.2),
+                        ),
+                        _ => Shape::Circle {
+                            c,
+                            r: rng.gen_range(0.05..2.0),
+                        },
+                    }
+                })
+                .collect();
+            let boxes: Vec<(V2, V2)> = shapes.iter().map(Shape::aabb).collect();
+            let mut g = StaticGrid::new(&boxes, rng.gen_range(0.5..3.0));
+            let mut out = Vec::new();
+            for q in 0..300 {
+                let c = V2::new(rng.gen_range(-40.0..40.0), rng.gen_range(-40.0..40.0));
+                let h = if q % 50 == 0 {
+                    f64::INFINITY
+                } else {
+                    rng.gen_range(0.0..6.0)
+                };
+                g.query_box(
+                    V2::new(c.x - h, c.y - h),
+                    V2::new(c.x + h, c.y + h),
+                    &mut out,
+                );
+                assert!(out.windows(2).all(|w| w[0] < w[1]), "{out:?}");
+                for (i, sh) in shapes.iter().enumerate() {
+                    // The point of the shape nearest the box's centre, within the box?
+                    let d = match sh {
+                        Shape::Circle { c: o, r } => {
+                            let v = c.sub(*o);
+                            let n = v.norm();
+                            let p = if n <= *r { c } else { o.add(v.scale(r / n)) };
+                            p.sub(c).x.abs().max(p.sub(c).y.abs())
+                        }
+                        Shape::Poly(_) => sh
+                            .edges()
+                            .map(|(a, b)| {
+                                // Nearest point on the edge (Euclidean): inside the
+                                // box if its offsets are.
+                                let (ab, ac) = (b.sub(a), c.sub(a));
+                                let t = (ac.dot(ab) / ab.dot(ab)).clamp(0.0, 1.0);
+                                let p = a.add(ab.scale(t));
+                                p.sub(c).x.abs().max(p.sub(c).y.abs())
+                            })
+                            .fold(f64::INFINITY, f64::min),
+                    };
+                    if d <= h {
+                        assert!(
+                            out.contains(&i),
+                            "shape {i} {sh:?} at {d} of box {c:?} ± {h}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]
