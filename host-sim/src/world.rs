@@ -235,7 +235,10 @@ fn point_segment(p: V2, a: V2, b: V2) -> f64 {
     } else {
         0.0
     };
-    p.sub(a.add(e.scale(t))).norm()
+    // √(dx² + dy²), not `hypot` (as for two discs): no overflow at metres, and one
+    // instruction where `hypot` is a libm call, for every edge of every clearance.
+    let d = p.sub(a.add(e.scale(t)));
+    d.dot(d).sqrt()
 }
 
 fn segment_segment(a: V2, b: V2, c: V2, d: V2) -> f64 {
