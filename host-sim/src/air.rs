@@ -57,6 +57,23 @@ impl Slot {
         }
     }
 
+    /// [`Slot::add`] for each of `to` in turn, in one go.
+    fn add_many(&mut self, id: u64, frame: &[u8], to: &[u32]) {
+        match self.flights.last_mut() {
+            Some(f) if f.id == id => f.to.end += to.len(),
+            _ => {
+                let bytes = self.bytes.len()..self.bytes.len() + frame.len();
+                self.bytes.extend_from_slice(frame);
+                self.flights.push(Flight {
+                    id,
+                    bytes,
+                    to: self.to.len()..self.to.len() + to.len(),
+                });
+            }
+        }
+        self.to.extend_from_slice(to);
+    }
+
     fn deliver(&self, f: &mut impl FnMut(u32, &[u8])) {
         for flight in &self.flights {
             let frame = &self.bytes[flight.bytes.clone()];
@@ -137,6 +154,21 @@ impl Air {
     #[inline(never)]
     fn send_far(&mut self, at_ms: u64, id: u64, to: u32, frame: &[u8]) {
         self.far.entry(at_ms).or_default().add(id, frame, to);
+    }
+
+    /// [`Air::send_to`] for each receiver of `to` in turn (all due as `due` says), in one
+    /// go: a broadcast whose copies all arrive at once.
+    pub fn send_many(&mut self, due: Due, id: u64, to: &[u32], frame: &[u8]) {
+        if to.is_empty() {
+            return;
+        }
+        match due.0.and_then(|k| self.ring.get_mut(k)) {
+            Some(slot) => {
+                slot.add_many(id, frame, to);
+                self.in_ring += to.len();
+            }
+            None => self.far.entry(due.1).or_default().add_many(id, frame, to),
+        }
     }
 
     /// Send one copy of broadcast `id`'s `frame` to `to`, due at `at_ms`.
@@ -249,6 +281,22 @@ mod test {
                     id += 1;
                     let frame: Vec<u8> = (0..rng.gen_range(1..40)).map(|_| rng.r#gen()).collect();
                     let fixed = rng.gen_bool(0.5).then(|| rng.gen_range(1..4));
+                    if let Some(k) = fixed.filter(|_: &u64| rng.gen_bool(0.5)) {
+                        // All copies at once, some receivers twice.
+                        let at = now.saturating_add(k.saturating_mul(step));
+                        let to: Vec<u32> = (0..rng.gen_range(0..12u32))
+                            .flat_map(|t| std::iter::repeat_n(t, rng.gen_range(1..3)))
+                            .collect();
+                        // (In two calls now and then: the second joins the first's flight.)
+                        let half = if rng.gen_bool(0.5) { to.len() / 2 } else { 0 };
+                        let due = air.due(at);
+                        air.send_many(due, id, &to[..half], &frame);
+                        air.send_many(due, id, &to[half..], &frame);
+                        for &t in &to {
+                            reference.send(id, at, t, &frame);
+                        }
+                        continue;
+                    }
                     for to in 0..rng.gen_range(0..12u32) {
                         let k = fixed.unwrap_or_else(|| match rng.gen_range(0..20) {
                             0 => rng.gen_range(100..400),

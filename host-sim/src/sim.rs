@@ -268,6 +268,8 @@ pub struct Sim {
     scratch_robots: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
+    /// A broadcast's receivers, when all its copies arrive at once.
+    radio_batch: Vec<u32>,
     /// The robots whose controllers have sonar to fire, a SIP to send or bytes for the
     /// firmware this step, ascending.
     busy: Vec<usize>,
@@ -650,6 +652,7 @@ impl Sim {
             scratch_robots: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
+            radio_batch: Vec::new(),
             busy: Vec::new(),
             next_shapes: Vec::new(),
             next_bounds: Vec::new(),
@@ -863,6 +866,9 @@ impl Sim {
         // taken out for the loop, and put back).
         let listed = (range_m > 0.0).then(|| std::mem::take(&mut self.neighbours.radio[from]));
         let count = listed.as_ref().map_or(self.robots.len(), Vec::len);
+        // Copies that all arrive at once are gathered and sent in one go.
+        let mut batch = std::mem::take(&mut self.radio_batch);
+        batch.clear();
         for k in 0..count {
             let to = match &listed {
                 Some(list) => list[k] as usize,
@@ -884,13 +890,19 @@ impl Sim {
                 1
             };
             for _ in 0..copies {
-                let due = match fixed_due {
-                    Some(due) => due,
-                    None => self.air.due(arrival(self.rng.gen_range(0.0..jitter_ms))),
-                };
-                self.air.send_to(due, id, to as u32, frame);
+                match fixed_due {
+                    Some(_) => batch.push(to as u32),
+                    None => {
+                        let due = self.air.due(arrival(self.rng.gen_range(0.0..jitter_ms)));
+                        self.air.send_to(due, id, to as u32, frame);
+                    }
+                }
             }
         }
+        if let Some(due) = fixed_due {
+            self.air.send_many(due, id, &batch, frame);
+        }
+        self.radio_batch = batch;
         if let Some(list) = listed {
             self.neighbours.radio[from] = list;
         }
