@@ -484,12 +484,29 @@ pub struct StaticGrid {
 }
 
 impl StaticGrid {
+    /// The most cells a grid is given (a million: 24 MB of empty cells at most).
+    pub const MAX_CELLS: usize = 1 << 20;
+
     /// A grid of `cell_m` cells over items with these boxes (lowest, highest corner); an
-    /// item's id is its index. Items with a box that is not finite are left out.
+    /// item's id is its index. Items with a box that is not finite are left out. Over a
+    /// world so wide that it would take more than [`StaticGrid::MAX_CELLS`] cells, the
+    /// cells are made wider.
     pub fn new(boxes: &[(V2, V2)], cell_m: f64) -> Self {
+        let finite = |b: &(V2, V2)| [b.0.x, b.0.y, b.1.x, b.1.y].iter().all(|v| v.is_finite());
+        let (mut lo, mut hi) = (V2::new(f64::MAX, f64::MAX), V2::new(f64::MIN, f64::MIN));
+        for b in boxes.iter().filter(|b| finite(b)) {
+            (lo, hi) = (
+                V2::new(lo.x.min(b.0.x), lo.y.min(b.0.y)),
+                V2::new(hi.x.max(b.1.x), hi.y.max(b.1.y)),
+            );
+        }
+        let mut cell_m = cell_m;
+        let cells_of = |m: f64| ((hi.x - lo.x) / m + 2.0) * ((hi.y - lo.y) / m + 2.0);
+        while cells_of(cell_m) > Self::MAX_CELLS as f64 {
+            cell_m *= 2.0;
+        }
         let inv_cell = 1.0 / cell_m;
         let key = |p: V2| (floor_i32(p.x * inv_cell), floor_i32(p.y * inv_cell));
-        let finite = |b: &(V2, V2)| [b.0.x, b.0.y, b.1.x, b.1.y].iter().all(|v| v.is_finite());
         // (Item, lowest cell, highest cell.)
         type Cell = (i32, i32);
         let keys: Vec<(usize, Cell, Cell)> = boxes
@@ -878,6 +895,22 @@ mod test {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_static_grid_over_a_huge_world_stays_small() {
+        // Two boxes 10 000 km apart: 2 m cells would be 10^13 of them.
+        let boxes = [
+            (V2::new(0.0, 0.0), V2::new(1.0, 1.0)),
+            (V2::new(1e7, 1e7), V2::new(1e7 + 1.0, 1e7 + 1.0)),
+        ];
+        let mut g = StaticGrid::new(&boxes, 2.0);
+        assert!(g.cells.len() <= StaticGrid::MAX_CELLS, "{}", g.cells.len());
+        let mut out = Vec::new();
+        g.query_box(V2::new(0.5, 0.5), V2::new(0.6, 0.6), &mut out);
+        assert_eq!(out, [0]);
+        g.query_box(V2::new(1e7, 1e7), V2::new(1e7 + 0.5, 1e7 + 0.5), &mut out);
+        assert_eq!(out, [1]);
     }
 
     #[test]
