@@ -41,6 +41,9 @@ impl V2 {
     }
 }
 
+/// The most rays [`Shape::rays`] casts at a polygon edge by edge (the sonar casts 7).
+const MAX_RAYS: usize = 8;
+
 /// A convex shape.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {
@@ -193,6 +196,33 @@ impl Shape {
                         hit(k, t1);
                     } else if t2 >= 0.0 {
                         hit(k, 0.0);
+                    }
+                }
+            }
+            Shape::Poly(_) if ds.len() <= MAX_RAYS => {
+                // Edge by edge, each ray's nearest hit so far: an edge's offset from `o`
+                // and its `t` numerator are the same for every ray. The same products
+                // and the same minima, in the same order, as `ray` for each ray.
+                let mut best = [None::<f64>; MAX_RAYS];
+                for (a, b) in self.edges() {
+                    let e = b.sub(a);
+                    let ao = a.sub(o);
+                    let num_t = ao.cross(e);
+                    for (d, best) in ds.iter().zip(best.iter_mut()) {
+                        let den = d.cross(e);
+                        if den.abs() < 1e-12 {
+                            continue;
+                        }
+                        let t = num_t / den;
+                        let u = ao.cross(*d) / den;
+                        if t >= 0.0 && (0.0..=1.0).contains(&u) {
+                            *best = Some(best.map_or(t, |x: f64| x.min(t)));
+                        }
+                    }
+                }
+                for (k, t) in best.iter().take(ds.len()).enumerate() {
+                    if let Some(t) = *t {
+                        hit(k, t);
                     }
                 }
             }
@@ -778,13 +808,51 @@ mod test {
         let ds: Vec<V2> = (-6..=6)
             .map(|k| V2::new((0.1 * f64::from(k)).cos(), (0.1 * f64::from(k)).sin()))
             .collect();
-        for sh in &shapes {
+        let bits = |v: &[Option<f64>]| v.iter().map(|t| t.map(f64::to_bits)).collect::<Vec<_>>();
+        // Seven rays (the sonar's: polygons edge by edge) and thirteen (ray by ray).
+        for ds in [&ds[3..10], &ds[..]] {
+            for sh in &shapes {
+                let mut got = vec![None; ds.len()];
+                sh.rays(o, ds, |k, t| got[k] = Some(t));
+                let want: Vec<Option<f64>> = ds.iter().map(|d| sh.ray(o, *d)).collect();
+                assert_eq!(bits(&got), bits(&want));
+                assert!(got.iter().any(Option::is_some));
+            }
+        }
+        // Walls and boxes at random, from random origins, bit for bit.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut hits = 0;
+        for _ in 0..2_000 {
+            let c = V2::new(rng.gen_range(-3.0..3.0), rng.gen_range(-3.0..3.0));
+            let sh = if rng.gen_bool(0.5) {
+                Shape::segment(
+                    c,
+                    c.add(V2::new(rng.gen_range(-4.0..4.0), rng.gen_range(-4.0..4.0))),
+                )
+            } else {
+                Shape::rect(
+                    c,
+                    rng.gen_range(0.1..2.0),
+                    rng.gen_range(0.1..2.0),
+                    rng.gen_range(-3.2..3.2),
+                )
+            };
+            let o = V2::new(rng.gen_range(-3.0..3.0), rng.gen_range(-3.0..3.0));
+            let a0: f64 = rng.gen_range(-3.2..3.2);
+            let ds: Vec<V2> = (0..7)
+                .map(|k| {
+                    let a = a0 + 0.087 * f64::from(k);
+                    V2::new(a.cos(), a.sin())
+                })
+                .collect();
             let mut got = vec![None; ds.len()];
             sh.rays(o, &ds, |k, t| got[k] = Some(t));
             let want: Vec<Option<f64>> = ds.iter().map(|d| sh.ray(o, *d)).collect();
-            assert_eq!(got, want);
-            assert!(got.iter().any(Option::is_some));
+            assert_eq!(bits(&got), bits(&want), "{sh:?} from {o:?}");
+            hits += got.iter().flatten().count();
         }
+        assert!(hits > 1_000, "{hits}");
     }
 
     #[test]
