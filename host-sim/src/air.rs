@@ -37,29 +37,15 @@ struct Slot {
 impl Slot {
     #[inline]
     fn add(&mut self, id: u64, frame: &[u8], to: u32) {
-        match self.flights.last_mut() {
-            // The latest flight here is this broadcast's (its receivers are the last ones
-            // listed): one more receiver.
-            Some(f) if f.id == id => {
-                self.to.push(to);
-                f.to.end += 1;
-            }
-            _ => {
-                let bytes = self.bytes.len()..self.bytes.len() + frame.len();
-                self.bytes.extend_from_slice(frame);
-                self.flights.push(Flight {
-                    id,
-                    bytes,
-                    to: self.to.len()..self.to.len() + 1,
-                });
-                self.to.push(to);
-            }
-        }
+        self.add_many(id, frame, std::slice::from_ref(&to));
     }
 
-    /// [`Slot::add`] for each of `to` in turn, in one go.
+    /// One copy of broadcast `id` to each of `to`, in turn.
+    #[inline]
     fn add_many(&mut self, id: u64, frame: &[u8], to: &[u32]) {
         match self.flights.last_mut() {
+            // The latest flight here is this broadcast's (its receivers are the last ones
+            // listed): more receivers.
             Some(f) if f.id == id => f.to.end += to.len(),
             _ => {
                 let bytes = self.bytes.len()..self.bytes.len() + frame.len();

@@ -199,39 +199,45 @@ impl Shape {
                     }
                 }
             }
-            Shape::Poly(_) if ds.len() <= MAX_RAYS => {
-                // Edge by edge, each ray's nearest hit so far: an edge's offset from `o`
-                // and its `t` numerator are the same for every ray. The same products
-                // and the same minima, in the same order, as `ray` for each ray.
-                let mut best = [None::<f64>; MAX_RAYS];
-                for (a, b) in self.edges() {
-                    let e = b.sub(a);
-                    let ao = a.sub(o);
-                    let num_t = ao.cross(e);
-                    for (d, best) in ds.iter().zip(best.iter_mut()) {
-                        let den = d.cross(e);
-                        if den.abs() < 1e-12 {
-                            continue;
-                        }
-                        let t = num_t / den;
-                        let u = ao.cross(*d) / den;
-                        if t >= 0.0 && (0.0..=1.0).contains(&u) {
-                            *best = Some(best.map_or(t, |x: f64| x.min(t)));
-                        }
-                    }
-                }
-                for (k, t) in best.iter().take(ds.len()).enumerate() {
-                    if let Some(t) = *t {
-                        hit(k, t);
-                    }
+            // (Out of line: the sonar's loop over robots, all discs, stays small.)
+            Shape::Poly(_) => self.poly_rays(o, ds, &mut hit),
+        }
+    }
+
+    /// [`Shape::rays`] for a polygon. Up to [`MAX_RAYS`] rays go edge by edge, each ray
+    /// keeping its nearest hit so far: an edge's offset from `o` and its `t` numerator
+    /// are the same for every ray. The same products and the same minima, in the same
+    /// order, as [`Shape::ray`] for each ray.
+    #[inline(never)]
+    fn poly_rays(&self, o: V2, ds: &[V2], hit: &mut impl FnMut(usize, f64)) {
+        if ds.len() > MAX_RAYS {
+            for (k, d) in ds.iter().enumerate() {
+                if let Some(t) = self.ray(o, *d) {
+                    hit(k, t);
                 }
             }
-            Shape::Poly(_) => {
-                for (k, d) in ds.iter().enumerate() {
-                    if let Some(t) = self.ray(o, *d) {
-                        hit(k, t);
-                    }
+            return;
+        }
+        let mut best = [None::<f64>; MAX_RAYS];
+        for (a, b) in self.edges() {
+            let e = b.sub(a);
+            let ao = a.sub(o);
+            let num_t = ao.cross(e);
+            for (d, best) in ds.iter().zip(best.iter_mut()) {
+                let den = d.cross(e);
+                if den.abs() < 1e-12 {
+                    continue;
                 }
+                let t = num_t / den;
+                let u = ao.cross(*d) / den;
+                if t >= 0.0 && (0.0..=1.0).contains(&u) {
+                    *best = Some(best.map_or(t, |x: f64| x.min(t)));
+                }
+            }
+        }
+        for (k, t) in best.iter().take(ds.len()).enumerate() {
+            if let Some(t) = *t {
+                hit(k, t);
             }
         }
     }
