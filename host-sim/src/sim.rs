@@ -1067,9 +1067,8 @@ impl Sim {
                 // Every obstacle that could touch the footprint or be nearer than the
                 // smallest clearance so far lies within the bounding circle widened by
                 // that (infinite before the first: then everything is looked at).
-                let h = r + self.min_obstacle_clearance_m.max(0.1);
-                let (lo, hi) = (V2::new(c.x - h, c.y - h), V2::new(c.x + h, c.y + h));
-                self.obstacle_grid.query_box(lo, hi, &mut near);
+                let reach = r + self.min_obstacle_clearance_m.max(0.1);
+                self.obstacle_grid.query(c, reach, &mut near);
             }
             for &o in &near {
                 // Bounding circles farther apart than the smallest clearance so far: no
@@ -1196,9 +1195,8 @@ impl Sim {
         if !self.obstacles.is_empty() {
             let mut near = std::mem::take(&mut self.scratch);
             near.clear();
-            let (c, h) = (bound.0, bound.1 + reach + 0.1);
-            let (lo, hi) = (V2::new(c.x - h, c.y - h), V2::new(c.x + h, c.y + h));
-            self.obstacle_grid.query_box(lo, hi, &mut near);
+            self.obstacle_grid
+                .query(bound.0, bound.1 + reach + 0.1, &mut near);
             for &o in &near {
                 if !apart(bound, self.obstacle_bounds[o], reach) {
                     d = d.min(clearance(shape, &self.obstacles[o]));

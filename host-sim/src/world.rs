@@ -538,7 +538,8 @@ impl StaticGrid {
         }
         let mut cell_m = cell_m;
         let cells_of = |m: f64| ((hi.x - lo.x) / m + 2.0) * ((hi.y - lo.y) / m + 2.0);
-        while cells_of(cell_m) > Self::MAX_CELLS as f64 {
+        // (No finite box: no extent, and an empty grid below.)
+        while lo.x <= hi.x && cells_of(cell_m) > Self::MAX_CELLS as f64 {
             cell_m *= 2.0;
         }
         let inv_cell = 1.0 / cell_m;
@@ -577,6 +578,12 @@ impl StaticGrid {
             seen: vec![0; boxes.len()],
             query: 0,
         }
+    }
+
+    /// Every item whose box meets the square around `c` of half-side `r` (so every item
+    /// with a point within `r` of `c`), as [`StaticGrid::query_box`].
+    pub fn query(&mut self, c: V2, r: f64, out: &mut Vec<usize>) {
+        self.query_box(V2::new(c.x - r, c.y - r), V2::new(c.x + r, c.y + r), out);
     }
 
     /// Every item whose box meets the box `lo`..`hi` (and maybe some more in the same
@@ -985,6 +992,12 @@ mod test {
         assert_eq!(out, [0]);
         g.query_box(V2::new(1e7, 1e7), V2::new(1e7 + 0.5, 1e7 + 0.5), &mut out);
         assert_eq!(out, [1]);
+        // And over nothing (or nothing finite): an empty grid that finds nothing.
+        for boxes in [vec![], vec![(V2::new(0.0, f64::NAN), V2::new(1.0, 1.0))]] {
+            let mut g = StaticGrid::new(&boxes, 2.0);
+            g.query(V2::new(0.0, 0.0), f64::INFINITY, &mut out);
+            assert!(out.is_empty());
+        }
     }
 
     #[test]
