@@ -766,8 +766,9 @@ impl Sim {
         }
         // 2. Pioneer physics (and arrival), then sonar and SIPs → firmware for the robots
         // whose controllers have something to do.
-        self.physics(now, dt);
+        // (Arrival is judged on the pose after this step's motion, at the step's end.)
         let t_s = (self.now_ms + STEP_MS) as f64 / 1000.0;
+        self.physics(now, dt, t_s);
         let busy = std::mem::take(&mut self.busy);
         for &i in &busy {
             if self.robots[i].pioneer.sonar_pending(now) {
@@ -1010,7 +1011,7 @@ impl Sim {
     // own, not inlined into `step`: a change in one then leaves the others' code as it
     // was, and profiles name them.)
     #[inline(never)]
-    fn physics(&mut self, now: Instant, dt: f64) {
+    fn physics(&mut self, now: Instant, dt: f64, t_s: f64) {
         let n = self.robots.len();
         let mut proposals = std::mem::take(&mut self.proposals);
         proposals.clear();
@@ -1121,8 +1122,6 @@ impl Sim {
         // back.
         std::mem::swap(&mut self.shapes, &mut self.next_shapes);
         std::mem::swap(&mut self.bounds, &mut self.next_bounds);
-        // (Arrival is judged on the pose after this step's motion, at the step's end.)
-        let t_s = (self.now_ms + STEP_MS) as f64 / 1000.0;
         let mut busy = std::mem::take(&mut self.busy);
         busy.clear();
         for (i, p) in proposals.iter().enumerate() {
