@@ -142,16 +142,19 @@ pub struct AvoidInput<R> {
 pub struct Memberships<R> {
     /// FO: front obstacle.
     pub front: R,
-    /// Left side blocked.
-    pub left: R,
-    /// Right side blocked.
-    pub right: R,
+    /// Left side blocked (`None`: not worked out, as no rule depended on it this tick:
+    /// nothing in front and no turn toward that side needed; see
+    /// [`Avoider::step_exhaustive`]).
+    pub left: Option<R>,
+    /// Right side blocked (`None` as for `left`).
+    pub right: Option<R>,
     /// TP: turn toward the goal possible.
     pub turn_possible: R,
     /// S: it is the start.
     pub start: R,
-    /// GV: goal visible.
-    pub goal_visible: R,
+    /// GV: goal visible (`None`: not worked out, as no rule depended on it this tick:
+    /// nothing in front, and the turn toward the goal possible or the start phase on).
+    pub goal_visible: Option<R>,
     /// U-shape.
     pub u_shape: R,
 }
@@ -368,8 +371,22 @@ impl<R: Real> Avoider<R> {
         r.filter(|&r| r < R::from_milli(NO_ECHO_MM))
     }
 
-    /// Run one tick.
+    /// Run one tick. The memberships no rule depends on this tick are not worked out (the
+    /// side regions while nothing is in front and no turn toward that side is needed, GV
+    /// while nothing is in front and the turn toward the goal is possible or the start
+    /// phase is on): their rules' strengths are zero whatever they would be.
     pub fn step(&mut self, input: &AvoidInput<R>) -> AvoidOutput<R> {
+        self.step_with(input, false)
+    }
+
+    /// [`Self::step`] with every membership worked out, for inspection: the same command,
+    /// rules and state.
+    pub fn step_exhaustive(&mut self, input: &AvoidInput<R>) -> AvoidOutput<R> {
+        self.step_with(input, true)
+    }
+
+    #[inline]
+    fn step_with(&mut self, input: &AvoidInput<R>, all: bool) -> AvoidOutput<R> {
         let c = self.cfg;
         let p = go_to_goal(&input.pose, &input.goal, &self.gains, &self.lim);
         let v_now = input.vel_m_s.max(p.cmd.vel_m_s.min(self.lim.vel_max_m_s));
@@ -448,16 +465,22 @@ impl<R: Real> Avoider<R> {
             }
             m
         };
-        let left = side_mu(&LEFT_DISCS);
-        let right = side_mu(&RIGHT_DISCS);
-
         // TP: turning toward the goal is possible unless a turn is needed and that side is
         // blocked.
         // Degrees as milliradians (no division per tick).
         let deg = |d: i32| R::from_milli(d * 17_453 / 1000);
         let err = p.heading_err_rad;
         let turn_needed = R::ONE - ramp(err.abs(), deg(10), deg(25));
-        let goal_side = if err > R::ZERO { left } else { right };
+        let goal_left = err > R::ZERO;
+        // A side counts for the U-shape and NewWay (only with something in front), and for
+        // TP on the goal's side (only when a turn is needed): otherwise it is not worked
+        // out, and stands as 0 in the products below, which it cannot change.
+        let turning = turn_needed > R::ZERO;
+        let left = (all || front > R::ZERO || turning && goal_left).then(|| side_mu(&LEFT_DISCS));
+        let right =
+            (all || front > R::ZERO || turning && !goal_left).then(|| side_mu(&RIGHT_DISCS));
+        let (left_mu, right_mu) = (left.unwrap_or(R::ZERO), right.unwrap_or(R::ZERO));
+        let goal_side = if goal_left { left_mu } else { right_mu };
         let turn_possible = R::ONE - turn_needed * goal_side;
 
         // S.
@@ -465,8 +488,13 @@ impl<R: Real> Avoider<R> {
 
         // GV: the body-wide path to the goal is free in the sonar picture: no echo (beam
         // centre or either cone edge) lies in the corridor from the robot to the goal.
-        let goal_visible = if p.dist_m < R::from_milli(300) {
-            R::ONE
+        // GV's rules (2, 5, 7 and 3, 4) are zero without anything in front unless TP and S
+        // are both short of 1.
+        let gv_counts = front > R::ZERO || turn_possible < R::ONE && start < R::ONE;
+        let goal_visible = if !(all || gv_counts) {
+            None
+        } else if p.dist_m < R::from_milli(300) {
+            Some(R::ONE)
         } else {
             let (ux, uy) = (err.cos(), err.sin());
             // A cone edge's echo lies at most r · 2 sin 7.5° = 0.261 r (270 mm per metre
@@ -508,13 +536,13 @@ impl<R: Real> Avoider<R> {
                     break;
                 }
             }
-            R::ONE - blocked
+            Some(R::ONE - blocked)
         };
-        let u_shape = front.min(left.min(right));
+        let u_shape = front.min(left_mu.min(right_mu));
 
-        // NewWay.
+        // NewWay (a detecting disc is something in front: both sides are worked out).
         let (beta, side) = if detect.iter().any(|&d| d) {
-            self.new_way(&detect, input, left, right, err)
+            self.new_way(&detect, input, left_mu, right_mu, err)
         } else {
             (R::ZERO, None)
         };
@@ -534,7 +562,9 @@ impl<R: Real> Avoider<R> {
         let (fo, fx) = (front, n - front);
         let (tpo, tpx) = (turn_possible, n - turn_possible);
         let (so, sx) = (start, n - start);
-        let (gvo, gvx) = (goal_visible, n - goal_visible);
+        // (GV not worked out: its rules are zero whatever it is.)
+        let gv = goal_visible.unwrap_or(R::ONE);
+        let (gvo, gvx) = (gv, n - gv);
         let (uo, ux) = (u_shape, n - u_shape);
         let rules = [
             fx * tpo,

@@ -240,20 +240,112 @@ proptest! {
     #[test]
     fn side_memberships_are_those_of_every_reading(s in arb_scene(), at in any::<bool>()) {
         let model = if at { &P3AT_SH } else { &P3DX_SH };
-        let x = avoider::<Fx>(model, 1).step(&s.fx());
-        prop_assert_eq!((x.mu.left, x.mu.right), sides_every_reading(model, &s.fx()));
-        let f = avoider::<f32>(model, 1).step(&s.f32());
-        prop_assert_eq!((f.mu.left, f.mu.right), sides_every_reading(model, &s.f32()));
+        let (x, y) = sides_every_reading(model, &s.fx());
+        let all = avoider::<Fx>(model, 1).step_exhaustive(&s.fx());
+        prop_assert_eq!((all.mu.left, all.mu.right), (Some(x), Some(y)));
+        // The tick's own step works them out only where a rule needs them, the same.
+        let out = avoider::<Fx>(model, 1).step(&s.fx());
+        prop_assert!(out.mu.left.is_none_or(|l| l == x) && out.mu.right.is_none_or(|r| r == y));
+        let (x, y) = sides_every_reading(model, &s.f32());
+        let all = avoider::<f32>(model, 1).step_exhaustive(&s.f32());
+        prop_assert_eq!((all.mu.left, all.mu.right), (Some(x), Some(y)));
+        let out = avoider::<f32>(model, 1).step(&s.f32());
+        prop_assert!(out.mu.left.is_none_or(|l| l == x) && out.mu.right.is_none_or(|r| r == y));
     }
 
     #[test]
     fn goal_visible_is_that_of_every_ray(s in arb_scene(), at in any::<bool>()) {
         let model = if at { &P3AT_SH } else { &P3DX_SH };
-        let x = avoider::<Fx>(model, 1).step(&s.fx());
-        prop_assert_eq!(x.mu.goal_visible, goal_visible_every_ray(model, &s.fx()));
-        let f = avoider::<f32>(model, 1).step(&s.f32());
-        prop_assert_eq!(f.mu.goal_visible, goal_visible_every_ray(model, &s.f32()));
+        let gv = goal_visible_every_ray(model, &s.fx());
+        let all = avoider::<Fx>(model, 1).step_exhaustive(&s.fx());
+        prop_assert_eq!(all.mu.goal_visible, Some(gv));
+        let out = avoider::<Fx>(model, 1).step(&s.fx());
+        prop_assert!(out.mu.goal_visible.is_none_or(|g| g == gv));
+        let gv = goal_visible_every_ray(model, &s.f32());
+        let all = avoider::<f32>(model, 1).step_exhaustive(&s.f32());
+        prop_assert_eq!(all.mu.goal_visible, Some(gv));
+        let out = avoider::<f32>(model, 1).step(&s.f32());
+        prop_assert!(out.mu.goal_visible.is_none_or(|g| g == gv));
     }
+}
+
+/// A scene on the open road: the goal within 15° of the heading, and the front discs
+/// (with a sixth of the scenes anything) no echo, unknown, or far.
+fn arb_open_scene() -> impl Strategy<Value = Scene> {
+    (arb_scene(), -0.26f64..0.26, 0.3f64..4.0, 0usize..6).prop_map(|(s, bearing, dist, k)| {
+        let mut s = s;
+        s.gx = s.x + dist * (s.th + bearing).cos();
+        s.gy = s.y + dist * (s.th + bearing).sin();
+        if k > 0 {
+            for i in 1..=6 {
+                s.ranges[i] = s.ranges[i].map(|r| if r < 2.5 { 5.0 } else { r });
+            }
+        }
+        s
+    })
+}
+
+/// Both kinds of scene, and both kinds of step through a sequence of them, for the
+/// state the avoider carries from tick to tick (side, hysteresis, long way).
+fn compare_lazy<R: Real + core::fmt::Debug>(
+    model: &RobotModel,
+    scenes: &[Scene],
+    q: impl Fn(&Scene) -> AvoidInput<R>,
+) -> Result<(), TestCaseError> {
+    let (mut lazy, mut all) = (avoider::<R>(model, 2), avoider::<R>(model, 2));
+    for s in scenes {
+        let (a, b) = (lazy.step(&q(s)), all.step_exhaustive(&q(s)));
+        let same_where_worked_out = |x: Option<R>, y: Option<R>| x.is_none() || x == y;
+        prop_assert!(
+            same_where_worked_out(a.mu.left, b.mu.left),
+            "{:?} {:?}",
+            a,
+            b
+        );
+        prop_assert!(
+            same_where_worked_out(a.mu.right, b.mu.right),
+            "{:?} {:?}",
+            a,
+            b
+        );
+        prop_assert!(same_where_worked_out(a.mu.goal_visible, b.mu.goal_visible));
+        let mut a = a;
+        (a.mu.left, a.mu.right, a.mu.goal_visible) = (b.mu.left, b.mu.right, b.mu.goal_visible);
+        prop_assert_eq!(a, b);
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(cfg())]
+
+    /// What `step` leaves unworked changes nothing: command, rules, memberships and
+    /// state are those of `step_exhaustive`, bit for bit, in float and fixed point.
+    #[test]
+    fn unworked_memberships_change_nothing(
+        scenes in prop::collection::vec(prop_oneof![arb_scene(), arb_open_scene()], 12),
+        at in any::<bool>(),
+    ) {
+        let model = if at { &P3AT_SH } else { &P3DX_SH };
+        compare_lazy::<Fx>(model, &scenes, Scene::fx)?;
+        compare_lazy::<f32>(model, &scenes, Scene::f32)?;
+    }
+}
+
+/// And `step` does leave memberships unworked on the open road (the test above is not
+/// comparing two exhaustive steps).
+#[test]
+fn open_road_skips_memberships() {
+    let mut free = ahead(3, 5.0);
+    free.ranges = [Some(5.0); 16];
+    let out = avoider::<Fx>(&P3DX_SH, 1).step(&free.fx());
+    assert_eq!(
+        (out.mu.left, out.mu.right, out.mu.goal_visible),
+        (None, None, None)
+    );
+    let all = avoider::<Fx>(&P3DX_SH, 1).step_exhaustive(&free.fx());
+    assert_eq!(all.mu.goal_visible, Some(Fx::ONE));
+    assert_eq!(out.cmd, all.cmd);
 }
 
 proptest! {
@@ -359,7 +451,7 @@ fn crisp_table_where_memberships_are_full() {
     wall.ranges[4] = Some(0.5);
     let out = avoider::<f32>(&P3DX_SH, 2).step(&wall.f32());
     assert_eq!(out.mu.front, 1.0);
-    assert_eq!(out.mu.goal_visible, 0.0);
+    assert_eq!(out.mu.goal_visible, Some(0.0));
     assert_eq!(out.rules[6], 1.0, "{:?}", out);
     assert!(out.cmd.vel_m_s <= 0.030 + 1e-6);
     assert!(out.cmd.rot_vel_rad_s.abs() > 0.3, "{:?}", out);
