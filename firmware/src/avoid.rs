@@ -222,7 +222,13 @@ pub struct Avoider<R> {
     inv_lat: R,
     inv_front: R,
     inv_side: R,
+    /// The governor's cap with no echo in the corridor (`governor_m_s` of
+    /// [`NO_CORRIDOR_ECHO_M`]), worked out once.
+    governor_open_m_s: R,
 }
+
+/// The clearance ahead taken when no echo lies in the front corridor, m.
+const NO_CORRIDOR_ECHO_M: i32 = 100;
 
 /// Half the beam width, milliradians (30° beam).
 const HALF_BEAM_MRAD: i32 = 262;
@@ -285,7 +291,7 @@ impl<R: Real> Avoider<R> {
             let r = R::from_int(i32::from(model.footprint_radius_mm)) / R::from_int(1000);
             (r, r)
         };
-        Avoider {
+        let mut a = Avoider {
             cfg,
             gains,
             lim,
@@ -307,7 +313,10 @@ impl<R: Real> Avoider<R> {
             inv_lat: R::ONE / cfg.lateral_ramp_m,
             inv_front: R::ONE / cfg.front_ramp_m,
             inv_side: R::ONE / cfg.side_ramp_m,
-        }
+            governor_open_m_s: R::ZERO,
+        };
+        a.governor_open_m_s = a.governor_m_s(R::from_int(NO_CORRIDOR_ECHO_M));
+        a
     }
 
     /// Return the configuration.
@@ -395,7 +404,7 @@ impl<R: Real> Avoider<R> {
 
         // Front corridor.
         let mut front = R::ZERO;
-        let mut nearest_clear = R::from_int(100);
+        let mut nearest_clear = R::from_int(NO_CORRIDOR_ECHO_M);
         let mut detect = [false; 16];
         for &i in &FRONT_DISCS {
             let (Some(&range), Some(d), Some(det)) =
@@ -579,12 +588,14 @@ impl<R: Real> Avoider<R> {
         let wp = p.cmd.rot_vel_rad_s;
         let wmax = self.lim.rot_vel_max_rad_s;
         let two_pi = R::PI + R::PI;
-        let w_inverse = if err > R::ZERO {
-            self.gains.k_w * (err - two_pi)
-        } else {
-            self.gains.k_w * (err + two_pi)
-        }
-        .clamp(-wmax, wmax);
+        let w_inverse = || {
+            if err > R::ZERO {
+                self.gains.k_w * (err - two_pi)
+            } else {
+                self.gains.k_w * (err + two_pi)
+            }
+            .clamp(-wmax, wmax)
+        };
         // When the turn toward the goal is blocked (TP below 0.4), P control turns the
         // long way round, as rule 6 does at the start. The direction is latched until the
         // goal is nearly ahead or the short way has cleared (TP above 0.8), so the robot
@@ -608,19 +619,22 @@ impl<R: Real> Avoider<R> {
         };
         let turn_side = side.or(self.side).unwrap_or(Side::Right);
         let offset = R::from_milli(15 * i32::from(c.robot_number));
-        let outputs = [
-            (vp, wp),
-            (vp, wp),
-            (vp, R::ZERO),
-            (vp, wp),
-            (R::ZERO, turn_side.sign::<R>() * wmax),
-            (vp, w_inverse),
-            (vp.min(offset), (c.k_avoid * beta).clamp(-wmax, wmax)),
-        ];
         let mut total = R::ZERO;
         let mut v = R::ZERO;
         let (mut left_turn, mut right_turn) = (R::ZERO, R::ZERO);
-        for (wr, (vr, wr_out)) in rules.iter().zip(outputs) {
+        for (k, wr) in rules.iter().enumerate() {
+            // A rule that does not fire adds nothing (0 exactly: the sums start at +0 and
+            // never become −0), and its output is not worked out.
+            if *wr == R::ZERO {
+                continue;
+            }
+            let (vr, wr_out) = match k {
+                0 | 1 | 3 => (vp, wp),
+                2 => (vp, R::ZERO),
+                4 => (R::ZERO, turn_side.sign::<R>() * wmax),
+                5 => (vp, w_inverse()),
+                _ => (vp.min(offset), (c.k_avoid * beta).clamp(-wmax, wmax)),
+            };
             total = total + *wr;
             v = v + *wr * vr;
             if wr_out > R::ZERO {
@@ -647,7 +661,11 @@ impl<R: Real> Avoider<R> {
             v = v / total;
             w = w / total;
         }
-        let mut governor = self.governor_m_s(nearest_clear);
+        let mut governor = if nearest_clear == R::from_int(NO_CORRIDOR_ECHO_M) {
+            self.governor_open_m_s
+        } else {
+            self.governor_m_s(nearest_clear)
+        };
         if input.range_m[2..=5].iter().any(Option::is_none) {
             governor = governor.min(c.blind_vel_m_s);
         }
