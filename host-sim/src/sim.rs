@@ -1056,38 +1056,38 @@ impl Sim {
             });
         }
         let mut near = std::mem::take(&mut self.scratch);
+        let mut hits = std::mem::take(&mut self.scratch_robots);
+        hits.clear();
+        // (All as slices of the fleet's length, taken once: one bounds check covers a
+        // neighbour's entries in each.)
+        let (props, shapes, bounds) = (&proposals[..n], &self.shapes[..n], &self.bounds[..n]);
+        let (next_shapes, next_bounds) = (&self.next_shapes[..n], &self.next_bounds[..n]);
+        let contact = &self.neighbours.contact[..n];
+        let (obstacles, obstacle_bounds) = (&self.obstacles, &self.obstacle_bounds);
         for i in 0..n {
-            // (All three as slices of the fleet's length: one bounds check covers a
-            // neighbour's entries in each.)
-            let (props, shapes, bounds) = (&proposals[..n], &self.shapes[..n], &self.bounds[..n]);
-            let (next_shapes, next_bounds) = (&self.next_shapes[..n], &self.next_bounds[..n]);
             let (shape, (c, r)) = (&next_shapes[i], next_bounds[i]);
             let mut hit = false;
-            near.clear();
-            if !self.obstacles.is_empty() {
+            if !obstacles.is_empty() {
                 // Every obstacle that could touch the footprint or be nearer than the
                 // smallest clearance so far lies within the bounding circle widened by
                 // that (infinite before the first: then everything is looked at).
+                near.clear();
                 let reach = r + self.min_obstacle_clearance_m.max(0.1);
                 self.obstacle_grid.query(c, reach, &mut near);
-            }
-            for &o in &near {
-                // Bounding circles farther apart than the smallest clearance so far: no
-                // contact and no new minimum can come of this pair.
-                if apart(
-                    (c, r),
-                    self.obstacle_bounds[o],
-                    self.min_obstacle_clearance_m,
-                ) {
-                    continue;
-                }
-                let d = clearance(shape, &self.obstacles[o]);
-                self.min_obstacle_clearance_m = self.min_obstacle_clearance_m.min(d.max(0.0));
-                if d <= 0.0 {
-                    hit = true;
+                for &o in &near {
+                    // Bounding circles farther apart than the smallest clearance so far: no
+                    // contact and no new minimum can come of this pair.
+                    if apart((c, r), obstacle_bounds[o], self.min_obstacle_clearance_m) {
+                        continue;
+                    }
+                    let d = clearance(shape, &obstacles[o]);
+                    self.min_obstacle_clearance_m = self.min_obstacle_clearance_m.min(d.max(0.0));
+                    if d <= 0.0 {
+                        hit = true;
+                    }
                 }
             }
-            for &j in &self.neighbours.contact[i] {
+            for &j in &contact[i] {
                 let j = j as usize;
                 // Against the other's proposal and its current pose: neither may overlap.
                 let (other_now, other_now_bound) = (&shapes[j], bounds[j]);
@@ -1111,8 +1111,14 @@ impl Sim {
                     hit = true;
                 }
             }
-            proposals[i].blocked = hit;
+            if hit {
+                hits.push(i);
+            }
         }
+        for &i in &hits {
+            proposals[i].blocked = true;
+        }
+        self.scratch_robots = hits;
         self.scratch = near;
         let mut releasing = std::mem::take(&mut self.scratch_robots);
         releasing.clear();
