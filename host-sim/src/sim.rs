@@ -262,10 +262,11 @@ pub struct Sim {
     /// Each robot's footprint at its current pose, and its bounding circle.
     shapes: Vec<Shape>,
     bounds: Vec<(V2, f64)>,
-    /// Reused buffers: obstacle (or, in the neighbour lists, robot) indices, and the robots
-    /// in a sonar cone.
+    /// Reused buffers: obstacle (or, in the neighbour lists, robot) indices; the robots
+    /// in a sonar cone, or blocked this step; those leaving a contact.
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
+    releasing: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
     /// A broadcast's receivers, when all its copies arrive at once.
@@ -650,6 +651,7 @@ impl Sim {
             bounds: Vec::new(),
             scratch: Vec::new(),
             scratch_robots: Vec::new(),
+            releasing: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
             radio_batch: Vec::new(),
@@ -1016,20 +1018,24 @@ impl Sim {
         let mut proposals = std::mem::take(&mut self.proposals);
         proposals.clear();
         let slip = self.scenario.noise.skid_slip;
-        for i in 0..n {
-            let (v, w_wheels) = self.robots[i].pioneer.step(now, dt);
+        let nexts = self.next_shapes.iter_mut().zip(self.next_bounds.iter_mut());
+        let nows = self.shapes.iter().zip(&self.bounds);
+        for ((r, (shape_now, &now_bound)), (next_shape, next_bound)) in
+            self.robots.iter_mut().zip(nows).zip(nexts)
+        {
+            let (v, w_wheels) = r.pioneer.step(now, dt);
             // A skid-steered P3-AT turns less than its wheels say.
-            let w = if self.robots[i].model.kind == firmware::model::Kind::P3at {
+            let w = if r.model.kind == firmware::model::Kind::P3at {
                 w_wheels * (1.0 - slip)
             } else {
                 w_wheels
             };
-            let (x, y, th) = self.robots[i].pose;
+            let (x, y, th) = r.pose;
             // Standing still (the common case once arrived): the same pose, the same shape.
             let next = if v == 0.0 && w == 0.0 {
                 (x, y, crate::arcos::wrap(th))
             } else {
-                let (sin_mid, cos_mid) = self.robots[i].trig.of(th + w * dt / 2.0);
+                let (sin_mid, cos_mid) = r.trig.of(th + w * dt / 2.0);
                 (
                     x + v * dt * cos_mid,
                     y + v * dt * sin_mid,
@@ -1037,16 +1043,15 @@ impl Sim {
                 )
             };
             let shape = if next == (x, y, th) {
-                self.shapes[i].clone()
+                shape_now.clone()
             } else {
-                self.shape_of(i, next)
+                footprint(r.model, next.0, next.1, next.2)
             };
             let bound = shape.bound();
-            let now_bound = self.bounds[i];
             let (dx, dy) = (bound.0.x - now_bound.0.x, bound.0.y - now_bound.0.y);
             let swept = (dx * dx + dy * dy).sqrt() + (bound.1 - now_bound.1).abs() + 1e-7;
-            self.next_shapes[i] = shape;
-            self.next_bounds[i] = bound;
+            *next_shape = shape;
+            *next_bound = bound;
             proposals.push(Proposal {
                 pose: next,
                 v,
@@ -1055,6 +1060,7 @@ impl Sim {
                 blocked: false,
             });
         }
+        debug_assert_eq!(proposals.len(), n);
         let mut near = std::mem::take(&mut self.scratch);
         let mut hits = std::mem::take(&mut self.scratch_robots);
         hits.clear();
@@ -1118,9 +1124,8 @@ impl Sim {
         for &i in &hits {
             proposals[i].blocked = true;
         }
-        self.scratch_robots = hits;
         self.scratch = near;
-        let mut releasing = std::mem::take(&mut self.scratch_robots);
+        let mut releasing = std::mem::take(&mut self.releasing);
         releasing.clear();
         // The largest move of a bounding circle this step (`swept` is at least that).
         let mut moved_m: f64 = 0.0;
@@ -1130,9 +1135,13 @@ impl Sim {
         std::mem::swap(&mut self.bounds, &mut self.next_bounds);
         let mut busy = std::mem::take(&mut self.busy);
         busy.clear();
-        for (i, p) in proposals.iter().enumerate() {
+        for &i in &hits {
+            std::mem::swap(&mut self.shapes[i], &mut self.next_shapes[i]);
+            self.bounds[i] = self.next_bounds[i];
+        }
+        self.scratch_robots = hits;
+        for (i, (r, p)) in self.robots.iter_mut().zip(&proposals).enumerate() {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
-            let r = &mut self.robots[i];
             if p.blocked {
                 if !r.in_contact {
                     r.contacts += 1;
@@ -1141,8 +1150,6 @@ impl Sim {
                 r.in_contact = true;
                 r.pioneer.stalled = true;
                 r.pioneer.integrate_odometry(0.0, 0.0, dt);
-                std::mem::swap(&mut self.shapes[i], &mut self.next_shapes[i]);
-                self.bounds[i] = self.next_bounds[i];
             } else {
                 if r.in_contact {
                     releasing.push(i);
@@ -1181,7 +1188,7 @@ impl Sim {
                 self.robots[i].in_contact = false;
             }
         }
-        self.scratch_robots = releasing;
+        self.releasing = releasing;
         proposals.clear();
         self.proposals = proposals;
     }
