@@ -127,7 +127,17 @@ pub struct Sample {
 }
 
 /// (sin, cos) of each sonar disc's heading on a model, shared by the model's robots.
-type DiscTurns = std::rc::Rc<[(f64, f64)]>;
+type SonarDiscs = std::rc::Rc<[SonarDisc]>;
+
+/// A sonar disc of a model, as the simulated sonar uses it.
+#[derive(Debug, Clone, Copy)]
+struct SonarDisc {
+    /// (sin, cos) of its heading on the robot.
+    turn: (f64, f64),
+    /// Its position on the robot, m.
+    x_m: f64,
+    y_m: f64,
+}
 
 /// A robot in the simulation.
 ///
@@ -163,9 +173,9 @@ pub struct SimRobot {
     pub id: u8,
     /// The simulated controller.
     pub pioneer: SimPioneer,
-    /// (sin, cos) of each sonar disc's heading on the robot: one table per model, shared
-    /// by its robots (so a thousand robots' sonar reads one table, not a thousand).
-    disc_turns: DiscTurns,
+    /// Its sonar discs' headings (sin, cos) and positions: one table per model, shared by
+    /// its robots (so a thousand robots' sonar reads one table, not a thousand).
+    sonar_discs: SonarDiscs,
     /// Start pose.
     pub start: (f64, f64, f64),
     /// Samples.
@@ -528,19 +538,23 @@ impl Sim {
         // 10 s of the 1000-robot bench). Longer runs grow them as they go.
         let limit_samples = scenario.time_limit_s * 1000.0 / SAMPLE_MS as f64 + 1.0;
         let trace_capacity = limit_samples.clamp(1.0, 128.0) as usize;
-        // One sonar turn table per model, shared by its robots.
-        let mut disc_turns: Vec<(&'static RobotModel, DiscTurns)> = Vec::new();
-        let mut turns_of = |model: &'static RobotModel| {
-            let known = disc_turns.iter().find(|(m, _)| std::ptr::eq(*m, model));
+        // One sonar disc table per model, shared by its robots.
+        let mut sonar_discs: Vec<(&'static RobotModel, SonarDiscs)> = Vec::new();
+        let mut discs_of = |model: &'static RobotModel| {
+            let known = sonar_discs.iter().find(|(m, _)| std::ptr::eq(*m, model));
             if let Some((_, t)) = known {
                 return t.clone();
             }
-            let t: DiscTurns = model
+            let t: SonarDiscs = model
                 .sonar
                 .iter()
-                .map(|s| deg(f64::from(s.heading_deg)).sin_cos())
+                .map(|s| SonarDisc {
+                    turn: deg(f64::from(s.heading_deg)).sin_cos(),
+                    x_m: f64::from(s.x_mm) / 1000.0,
+                    y_m: f64::from(s.y_mm) / 1000.0,
+                })
                 .collect();
-            disc_turns.push((model, t.clone()));
+            sonar_discs.push((model, t.clone()));
             t
         };
         for (i, r) in scenario.robots.iter().enumerate() {
@@ -594,7 +608,7 @@ impl Sim {
                 contacts: 0,
                 in_contact: false,
                 far_until_path_m: f64::NEG_INFINITY,
-                disc_turns: turns_of(model),
+                sonar_discs: discs_of(model),
                 trig: crate::arcos::SinCos::default(),
                 hand_m: scenario
                     .formation
@@ -1232,30 +1246,43 @@ impl Sim {
         if dropout > 0.0 && self.rng.gen_bool(dropout.min(1.0)) {
             return None;
         }
-        let r = &self.robots[i];
-        let s = r.model.sonar[disc];
+        // (The buffers are borrowed as fields, not taken out and put back per firing.)
+        let Sim {
+            robots,
+            neighbours,
+            bounds,
+            shapes,
+            obstacles,
+            obstacle_bounds,
+            obstacle_grid,
+            scratch: near,
+            scratch_robots: others,
+            ..
+        } = self;
+        let r = &robots[i];
         let (x, y, _) = r.pose;
-        let (sx, sy) = (f64::from(s.x_mm) / 1000.0, f64::from(s.y_mm) / 1000.0);
+        let SonarDisc {
+            turn: (s_d, c_d),
+            x_m: sx,
+            y_m: sy,
+        } = r.sonar_discs[disc];
         let (c_th, s_th) = (facing.x, facing.y);
         let o = V2::new(x + sx * c_th - sy * s_th, y + sx * s_th + sy * c_th);
         // The disc's axis: the heading turned by the disc's angle.
-        let (s_d, c_d) = r.disc_turns[disc];
         let axis = V2::new(c_th * c_d - s_th * s_d, s_th * c_d + c_th * s_d);
         let turned = |c: f64, s: f64| V2::new(axis.x * c - axis.y * s, axis.x * s + axis.y * c);
         // Only what a ray of the cone can reach: within range and inside the 30° cone
         // (a conservative test on bounding circles, so the echoes are exactly those of
         // casting every ray at everything near).
-        let mut near = std::mem::take(&mut self.scratch);
-        let mut others = std::mem::take(&mut self.scratch_robots);
         others.clear();
-        for &j in &self.neighbours.sonar[i] {
-            let (c, r) = self.bounds[j as usize];
+        for &j in &neighbours.sonar[i] {
+            let (c, r) = bounds[j as usize];
             if in_cone(o, axis, c, r) {
                 others.push(j as usize);
             }
         }
         near.clear();
-        if !self.obstacles.is_empty() {
+        if !obstacles.is_empty() {
             // The sector's bounding box: the apex and points along the 5 m arc, widened by
             // more than the arc's sagitta between them.
             let (mut lo, mut hi) = (o, o);
@@ -1272,9 +1299,9 @@ impl Sim {
                 V2::new(lo.x - pad, lo.y - pad),
                 V2::new(hi.x + pad, hi.y + pad),
             );
-            self.obstacle_grid.query_box(lo, hi, &mut near);
+            obstacle_grid.query_box(lo, hi, near);
             near.retain(|&k| {
-                let (c, r) = self.obstacle_bounds[k];
+                let (c, r) = obstacle_bounds[k];
                 in_cone(o, axis, c, r)
             });
         }
@@ -1287,8 +1314,8 @@ impl Sim {
             });
             let shapes = near
                 .iter()
-                .map(|&o| &self.obstacles[o])
-                .chain(others.iter().map(|&j| &self.shapes[j]));
+                .map(|&o| &obstacles[o])
+                .chain(others.iter().map(|&j| &shapes[j]));
             for sh in shapes {
                 sh.rays(o, &rays, |k, t| {
                     if specular_deg > 0.0 {
@@ -1305,8 +1332,6 @@ impl Sim {
                 });
             }
         }
-        self.scratch = near;
-        self.scratch_robots = others;
         if !best.is_finite() || best > SONAR_REACH_M {
             return Some(5000);
         }
