@@ -886,6 +886,23 @@ impl Sim {
         // Copies that all arrive at once are gathered and sent in one go.
         let mut batch = std::mem::take(&mut self.radio_batch);
         batch.clear();
+        // The common case, a lossless radio with a range and no duplicates whose copies
+        // all arrive at once: the receivers in range, in one pass.
+        if let (Some(list), Some(due), false, false) =
+            (&listed, fixed_due, loss > 0.0, duplicate > 0.0)
+        {
+            let robots = &self.robots;
+            batch.extend(list.iter().copied().filter(|&to| {
+                let q = robots[to as usize].pose;
+                to as usize != from && within((p.0 - q.0, p.1 - q.1), range_m)
+            }));
+            self.air.send_many(due, id, &batch, frame);
+            self.radio_batch = batch;
+            if let Some(list) = listed {
+                self.neighbours.radio[from] = list;
+            }
+            return;
+        }
         for k in 0..count {
             let to = match &listed {
                 Some(list) => list[k] as usize,
