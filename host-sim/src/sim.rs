@@ -1292,6 +1292,8 @@ impl Sim {
         // (a conservative test on bounding circles, so the echoes are exactly those of
         // casting every ray at everything near).
         others.clear();
+        // (A slice: its length and address stay in registers through the loop.)
+        let bounds: &[(V2, f64)] = bounds;
         for &j in &neighbours.sonar[i] {
             let (c, r) = bounds[j as usize];
             if in_cone(o, axis, c, r) {
