@@ -891,7 +891,7 @@ impl Sim {
         if let (Some(list), Some(due), false, false) =
             (&listed, fixed_due, loss > 0.0, duplicate > 0.0)
         {
-            let robots = &self.robots;
+            let robots: &[SimRobot] = &self.robots;
             batch.extend(list.iter().copied().filter(|&to| {
                 let q = robots[to as usize].pose;
                 to as usize != from && within((p.0 - q.0, p.1 - q.1), range_m)
