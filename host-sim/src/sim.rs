@@ -132,7 +132,8 @@ type SonarDiscs = std::rc::Rc<[SonarDisc]>;
 /// A sonar disc of a model, as the simulated sonar uses it.
 #[derive(Debug, Clone, Copy)]
 struct SonarDisc {
-    /// (sin, cos) of its heading on the robot.
+    /// Its heading on the robot, rad, and that angle's (sin, cos).
+    heading_rad: f64,
     turn: (f64, f64),
     /// Its position on the robot, m.
     x_m: f64,
@@ -357,7 +358,9 @@ struct Neighbours {
     /// fresh without looking at every robot).
     moved_m: f64,
     contact: Vec<Vec<u32>>,
-    sonar: Vec<Vec<u32>>,
+    /// With the sectors (see [`sector`]) in which the robot's sensors can see the other
+    /// until the lists are remade.
+    sonar: Vec<Vec<(u32, u16)>>,
     radio: Vec<Vec<u32>>,
     grid: Grid,
     grid_cell_m: f64,
@@ -423,6 +426,97 @@ const ROT: [(f64, f64); 13] = [
     (0.976_296_007_119_933_4, 0.216_439_613_938_102_9),
     (0.965_925_826_289_068_3, 0.258_819_045_102_520_76),
 ];
+
+/// The sector (0..16, 22.5° each, counter-clockwise from +x) of the direction `(x, y)`.
+/// Sectors follow each other counter-clockwise, each direction in exactly one: an arc of
+/// directions under 180° meets exactly the sectors from its start's to its end's.
+fn sector(x: f64, y: f64) -> u32 {
+    // The octant, then which half of it, by the side of its middle direction.
+    let octant = if y >= 0.0 {
+        if x > 0.0 {
+            if y < x { 0 } else { 1 }
+        } else if y > -x {
+            2
+        } else {
+            3
+        }
+    } else if x < 0.0 {
+        if y > x { 4 } else { 5 }
+    } else if -y > x {
+        6
+    } else {
+        7
+    };
+    let (c, s) = SECTOR_MIDS[octant];
+    2 * octant as u32 + u32::from(c * y - s * x >= 0.0)
+}
+
+/// The middle direction of each octant (22.5° + k 45°): (cos, sin).
+const SECTOR_MIDS: [(f64, f64); 8] = {
+    let (c, s) = (0.923_879_532_511_286_7, 0.382_683_432_365_089_8);
+    [
+        (c, s),
+        (s, c),
+        (-s, c),
+        (-c, s),
+        (-c, -s),
+        (-s, -c),
+        (s, -c),
+        (c, -s),
+    ]
+};
+
+/// The sectors met by the arc of directions counter-clockwise from `lo` to `hi` (less
+/// than 180° apart), as a bit mask.
+fn arc_sectors(lo: V2, hi: V2) -> u16 {
+    let (a, b) = (sector(lo.x, lo.y), sector(hi.x, hi.y));
+    let steps = (b + 16 - a) % 16;
+    (((1u32 << (steps + 1)) - 1) as u16).rotate_left(a)
+}
+
+/// The sectors of the directions from a sensor within `arm_m` of `a`'s centre to any point
+/// of a disc of radius at most `r_m` centred within `skin_m` of `b` (both centres as the
+/// lists were made, each since moved less than half the skin): for each robot of the
+/// pair, looking at the other. All 16 when the discs are too near to tell.
+fn sonar_sectors(a: V2, b: V2, r_m: f64, arm_m: f64, skin_m: f64) -> (u16, u16) {
+    let d = V2::new(b.x - a.x, b.y - a.y);
+    // (1 µm over the sum keeps rounding on the safe side.)
+    let reach = r_m + arm_m + skin_m + 1e-6;
+    let d2 = d.x * d.x + d.y * d.y;
+    if d2 <= reach * reach * (1.0 + 1e-9) {
+        return (u16::MAX, u16::MAX);
+    }
+    // The directions within δ of d, sin δ = reach / |d|.
+    let dist = d2.sqrt();
+    let (s, c) = (reach / dist, (1.0 - (reach / dist).powi(2)).max(0.0).sqrt());
+    let lo = V2::new(d.x * c + d.y * s, d.y * c - d.x * s);
+    let hi = V2::new(d.x * c - d.y * s, d.y * c + d.x * s);
+    (
+        arc_sectors(lo, hi),
+        arc_sectors(V2::new(-lo.x, -lo.y), V2::new(-hi.x, -hi.y)),
+    )
+}
+
+/// The sectors (see [`sector`]) of the directions within 15° of the angle `axis_rad`:
+/// those from 16° before it to 16° after, by the angle itself (the degree to spare covers
+/// any rounding between the angle and the direction vectors the rays are cast along).
+fn cone_sectors(axis_rad: f64) -> u16 {
+    const PER_SECTOR: f64 = 16.0 / std::f64::consts::TAU;
+    const HALF: f64 = 16.0 / 22.5;
+    let a = axis_rad * PER_SECTOR;
+    // (An angle beyond ±2^31 sectors, or NaN, gives all of them.)
+    if a.is_nan() || a.abs() >= 1e9 {
+        return u16::MAX;
+    }
+    // (Floors by truncation: `floor` is a call on the x86-64 baseline.)
+    let floor = |v: f64| {
+        let t = v as i64;
+        t - i64::from((t as f64) > v)
+    };
+    let first = floor(a - HALF);
+    let steps = (floor(a + HALF) - first) as u32;
+    (((1u32 << (steps + 1)) - 1) as u16).rotate_left(first.rem_euclid(16) as u32)
+}
 
 /// Success tolerance: within 0.10 m of the goal (design.md §2).
 pub const GOAL_TOL_M: f64 = 0.10;
@@ -549,6 +643,7 @@ impl Sim {
                 .sonar
                 .iter()
                 .map(|s| SonarDisc {
+                    heading_rad: deg(f64::from(s.heading_deg)),
                     turn: deg(f64::from(s.heading_deg)).sin_cos(),
                     x_m: f64::from(s.x_mm) / 1000.0,
                     y_m: f64::from(s.y_mm) / 1000.0,
@@ -994,10 +1089,12 @@ impl Sim {
         }
         nb.made_at = self.bounds.iter().map(|b| b.0).collect();
         nb.moved_m = 0.0;
-        for lists in [&mut nb.contact, &mut nb.sonar, &mut nb.radio] {
+        for lists in [&mut nb.contact, &mut nb.radio] {
             lists.resize_with(n, Vec::new);
             lists.iter_mut().for_each(Vec::clear);
         }
+        nb.sonar.resize_with(n, Vec::new);
+        nb.sonar.iter_mut().for_each(Vec::clear);
         // Each pair is tested once, by its lower index, and goes on both lists: robot i's
         // lists then hold the lower indices already (pushed in ascending order) and get
         // the higher ones from its own query, sorted.
@@ -1009,7 +1106,8 @@ impl Sim {
                 V2::new(c.x + widest, c.y + widest),
                 &mut near,
             );
-            let lower = [&nb.contact, &nb.sonar, &nb.radio].map(|lists| lists[i].len());
+            let lower = [&nb.contact, &nb.radio].map(|lists| lists[i].len());
+            let lower_sonar = nb.sonar[i].len();
             for &j in &near {
                 if j <= i {
                     continue;
@@ -1022,20 +1120,19 @@ impl Sim {
                     nb.contact[j].push(ii);
                 }
                 if d2 <= sonar * sonar {
-                    nb.sonar[i].push(jj);
-                    nb.sonar[j].push(ii);
+                    let (ij, ji) = sonar_sectors(c, d, max_r, sonar_arm, skin);
+                    nb.sonar[i].push((jj, ij));
+                    nb.sonar[j].push((ii, ji));
                 }
                 if radio > 0.0 && d2 <= radio_reach * radio_reach {
                     nb.radio[i].push(jj);
                     nb.radio[j].push(ii);
                 }
             }
-            for (lists, k) in [&mut nb.contact, &mut nb.sonar, &mut nb.radio]
-                .into_iter()
-                .zip(lower)
-            {
+            for (lists, k) in [&mut nb.contact, &mut nb.radio].into_iter().zip(lower) {
                 lists[i][k..].sort_unstable();
             }
+            nb.sonar[i][lower_sonar..].sort_unstable();
         }
         self.scratch = near;
     }
@@ -1277,8 +1374,9 @@ impl Sim {
             ..
         } = self;
         let r = &robots[i];
-        let (x, y, _) = r.pose;
+        let (x, y, th) = r.pose;
         let SonarDisc {
+            heading_rad,
             turn: (s_d, c_d),
             x_m: sx,
             y_m: sy,
@@ -1292,9 +1390,14 @@ impl Sim {
         // (a conservative test on bounding circles, so the echoes are exactly those of
         // casting every ray at everything near).
         others.clear();
+        // The sectors the cone's rays point into: a robot outside them is not tested.
+        let cone = cone_sectors(th + heading_rad);
         // (A slice: its length and address stay in registers through the loop.)
         let bounds: &[(V2, f64)] = bounds;
-        for &j in &neighbours.sonar[i] {
+        for &(j, sectors) in &neighbours.sonar[i] {
+            if sectors & cone == 0 {
+                continue;
+            }
             let (c, r) = bounds[j as usize];
             if in_cone(o, axis, c, r) {
                 others.push(j as usize);
@@ -1512,6 +1615,116 @@ mod test {
         assert!(kept < 60_000 && hit > 10_000, "kept {kept}, reached {hit}");
     }
 
+    #[test]
+    fn sectors_are_the_angle_in_sixteenths() {
+        let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(13);
+        for _ in 0..100_000 {
+            let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let len = rng.gen_range(1e-3..10.0);
+            let want = (a / (std::f64::consts::TAU / 16.0)).floor() as u32 % 16;
+            let got = sector(len * a.cos(), len * a.sin());
+            // (Within rounding of a boundary either neighbour will do.)
+            let edge = (a / (std::f64::consts::TAU / 16.0)).fract();
+            if edge > 1e-9 && edge < 1.0 - 1e-9 {
+                assert_eq!(got, want, "angle {a}");
+            } else {
+                assert!(got == want || got == (want + 15) % 16, "angle {a}: {got}");
+            }
+            assert_eq!(cone_sectors(a) & (1 << want), 1 << want, "angle {a}");
+            // Every direction of the cone lies in the cone's sectors, whatever the turns.
+            let axis = a + f64::from(rng.gen_range(-3i32..3)) * std::f64::consts::TAU;
+            let t = axis + rng.gen_range(-1.0..=1.0) * SONAR_HALF_CONE_RAD;
+            let ray = sector(t.cos(), t.sin());
+            assert_ne!(cone_sectors(axis) & (1 << ray), 0, "axis {axis}, ray {t}");
+        }
+    }
+
+    /// A robot pair as the lists were made, each since moved by up to half the skin (and
+    /// a step), a sensor within the arm of one, and a cone on any axis: whenever one of
+    /// 241 rays across the 30° cone meets the other's disc within reach, the pair's
+    /// sectors share one with the cone's. And they do leave most pairs out.
+    #[test]
+    fn sonar_sectors_keep_every_robot_a_ray_can_reach() {
+        let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(12);
+        let (arm, skin, max_r) = (0.25, NEIGHBOUR_SKIN_M + 0.1, 0.3);
+        let in_disc = |rng: &mut ChaCha8Rng, r: f64| {
+            let (a, d): (f64, f64) = (rng.gen_range(0.0..std::f64::consts::TAU), rng.r#gen());
+            V2::new(r * d.sqrt() * a.cos(), r * d.sqrt() * a.sin())
+        };
+        let (mut reached_n, mut left_out) = (0, 0);
+        for k in 0..100_000 {
+            let a = V2::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0));
+            let (bearing, dist) = (
+                rng.gen_range(-4.0..4.0f64),
+                rng.gen_range(0.0..SONAR_REACH_M + arm + max_r + skin),
+            );
+            let b = V2::new(a.x + dist * bearing.cos(), a.y + dist * bearing.sin());
+            let r = if k % 2 == 0 {
+                max_r
+            } else {
+                rng.gen_range(0.01..max_r)
+            };
+            let (ab, ba) = sonar_sectors(a, b, max_r, arm, skin);
+            // Half of the trials are the worst case: both robots moved as far as allowed
+            // across the line between them, and the sensor as far out, all one way; the
+            // cone's edge ray then just meets the disc on that side.
+            let worst = k % 2 == 0;
+            let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+            let perp = V2::new(-side * bearing.sin(), side * bearing.cos());
+            let (da, db) = if worst {
+                let m = skin / 2.0 * (1.0 - 1e-9);
+                (
+                    V2::new(-m * perp.x, -m * perp.y),
+                    V2::new(m * perp.x, m * perp.y),
+                )
+            } else {
+                (in_disc(&mut rng, skin / 2.0), in_disc(&mut rng, skin / 2.0))
+            };
+            let (a1, b1) = (
+                V2::new(a.x + da.x, a.y + da.y),
+                V2::new(b.x + db.x, b.y + db.y),
+            );
+            // (Looking back from b, "across" is the other way round.)
+            for (from, to, sectors, sign) in [(a1, b1, ab, 1.0), (b1, a1, ba, -1.0)] {
+                let off = if worst {
+                    let m = arm * (1.0 - 1e-9);
+                    V2::new(-sign * m * perp.x, -sign * m * perp.y)
+                } else {
+                    in_disc(&mut rng, arm)
+                };
+                let o = V2::new(from.x + off.x, from.y + off.y);
+                let (vx, vy) = (to.x - o.x, to.y - o.y);
+                let towards = vy.atan2(vx);
+                let seen = (r / vx.hypot(vy)).min(1.0).asin();
+                let axis: f64 = if worst {
+                    // (Both ways the far edge is on the same turn from the line.) The cone
+                    // lies beyond that edge, its own near edge ray just inside it.
+                    let s = side;
+                    towards + s * (seen + SONAR_HALF_CONE_RAD) - s * rng.gen_range(0.0..0.01)
+                } else {
+                    rng.gen_range(-7.0..7.0)
+                };
+                let disc = Shape::Circle { c: to, r };
+                let reached = (0..=240).any(|i| {
+                    let t = axis + SONAR_HALF_CONE_RAD * (f64::from(i) / 120.0 - 1.0);
+                    disc.ray(o, V2::new(t.cos(), t.sin()))
+                        .is_some_and(|d| d <= SONAR_REACH_M)
+                });
+                let cone = cone_sectors(axis);
+                assert!(
+                    !reached || sectors & cone != 0,
+                    "left out a robot in reach: {from:?} {to:?} {r} {axis} {sectors:016b} {cone:016b}"
+                );
+                reached_n += usize::from(reached);
+                left_out += usize::from(sectors & cone == 0);
+            }
+        }
+        assert!(
+            reached_n > 50_000 && left_out > 40_000,
+            "reached {reached_n}, left out {left_out}"
+        );
+    }
+
     /// A brain that opens the Pioneer, enables the motors and then says `VEL 300` for half
     /// a second and `VEL 0` for the next, every 100 ms: it drives into whatever is in front
     /// of it, stops, and pushes again.
@@ -1628,7 +1841,8 @@ mod test {
                         d > contact || on(&nb.contact[i]),
                         "contact {i}-{j} at {d} m"
                     );
-                    assert!(d > sonar || on(&nb.sonar[i]), "sonar {i}-{j} at {d} m");
+                    let on_sonar = nb.sonar[i].iter().any(|&(k, _)| k == j as u32);
+                    assert!(d > sonar || on_sonar, "sonar {i}-{j} at {d} m");
                     assert!(d > 3.0 || on(&nb.radio[i]), "radio {i}-{j} at {d} m");
                 }
             }
@@ -1639,9 +1853,14 @@ mod test {
                 assert!(d <= nb.moved_m, "moved {d} m, bound {} m", nb.moved_m);
             }
             // Each list ascending, each neighbour once.
-            for lists in [&nb.contact, &nb.sonar, &nb.radio] {
+            for lists in [&nb.contact, &nb.radio] {
                 assert!(lists.iter().all(|l| l.windows(2).all(|w| w[0] < w[1])));
             }
+            assert!(
+                nb.sonar
+                    .iter()
+                    .all(|l| l.windows(2).all(|w| w[0].0 < w[1].0))
+            );
         }
         for (a, b) in start.iter().zip(&sim.bounds) {
             moved = f64::max(moved, (a.x - b.0.x).hypot(a.y - b.0.y));
