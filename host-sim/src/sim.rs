@@ -470,8 +470,12 @@ const SECTOR_MIDS: [(f64, f64); 8] = {
 /// than 180° apart), as a bit mask.
 fn arc_sectors(lo: V2, hi: V2) -> u16 {
     let (a, b) = (sector(lo.x, lo.y), sector(hi.x, hi.y));
-    let steps = (b + 16 - a) % 16;
-    (((1u32 << (steps + 1)) - 1) as u16).rotate_left(a)
+    sector_run(a, (b + 16 - a) % 16)
+}
+
+/// The mask of sector `first` (0..16) and the `steps` (< 16) after it, counter-clockwise.
+fn sector_run(first: u32, steps: u32) -> u16 {
+    (((1u32 << (steps + 1)) - 1) as u16).rotate_left(first)
 }
 
 /// The sectors of the directions from a sensor within `arm_m` of `a`'s centre to any point
@@ -515,7 +519,7 @@ fn cone_sectors(axis_rad: f64) -> u16 {
     };
     let first = floor(a - HALF);
     let steps = (floor(a + HALF) - first) as u32;
-    (((1u32 << (steps + 1)) - 1) as u16).rotate_left(first.rem_euclid(16) as u32)
+    sector_run(first.rem_euclid(16) as u32, steps)
 }
 
 /// Success tolerance: within 0.10 m of the goal (design.md §2).
@@ -1089,12 +1093,13 @@ impl Sim {
         }
         nb.made_at = self.bounds.iter().map(|b| b.0).collect();
         nb.moved_m = 0.0;
-        for lists in [&mut nb.contact, &mut nb.radio] {
+        fn reset<T>(lists: &mut Vec<Vec<T>>, n: usize) {
             lists.resize_with(n, Vec::new);
             lists.iter_mut().for_each(Vec::clear);
         }
-        nb.sonar.resize_with(n, Vec::new);
-        nb.sonar.iter_mut().for_each(Vec::clear);
+        reset(&mut nb.contact, n);
+        reset(&mut nb.sonar, n);
+        reset(&mut nb.radio, n);
         // Each pair is tested once, by its lower index, and goes on both lists: robot i's
         // lists then hold the lower indices already (pushed in ascending order) and get
         // the higher ones from its own query, sorted.
