@@ -227,9 +227,6 @@ struct Proposal {
     /// The wheels' motion, m/s and rad/s.
     v: f64,
     w_wheels: f64,
-    /// How far the bounding circle reaches out beyond the current one: centre moved plus
-    /// radius grown (with a margin for rounding).
-    swept: f64,
     /// It would touch something: it stays where it is.
     blocked: bool,
 }
@@ -280,6 +277,9 @@ pub struct Sim {
     releasing: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
+    /// Each proposal's reach beyond the current bounding circle: its centre's move plus
+    /// its radius's growth (with a margin for rounding).
+    swept: Vec<f64>,
     /// A broadcast's receivers, when all its copies arrive at once.
     radio_batch: Vec<u32>,
     /// The robots whose controllers have sonar to fire, a SIP to send or bytes for the
@@ -358,6 +358,8 @@ struct Neighbours {
     /// fresh without looking at every robot).
     moved_m: f64,
     contact: Vec<Vec<u32>>,
+    /// The same pairs once each, lower index first (the contact pass visits pairs).
+    contact_pairs: Vec<(u32, u32)>,
     /// With the sectors (see [`sector`]) in which the robot's sensors can see the other
     /// until the lists are remade.
     sonar: Vec<Vec<(u32, u16)>>,
@@ -767,6 +769,7 @@ impl Sim {
             releasing: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
+            swept: Vec::new(),
             radio_batch: Vec::new(),
             busy: Vec::new(),
             next_shapes: Vec::new(),
@@ -1100,6 +1103,7 @@ impl Sim {
         reset(&mut nb.contact, n);
         reset(&mut nb.sonar, n);
         reset(&mut nb.radio, n);
+        nb.contact_pairs.clear();
         // Each pair is tested once, by its lower index, and goes on both lists: robot i's
         // lists then hold the lower indices already (pushed in ascending order) and get
         // the higher ones from its own query, sorted.
@@ -1123,6 +1127,7 @@ impl Sim {
                 if d2 <= contact * contact {
                     nb.contact[i].push(jj);
                     nb.contact[j].push(ii);
+                    nb.contact_pairs.push((ii, jj));
                 }
                 if d2 <= sonar * sonar {
                     let (ij, ji) = sonar_sectors(c, d, max_r, sonar_arm, skin);
@@ -1150,6 +1155,8 @@ impl Sim {
         let n = self.robots.len();
         let mut proposals = std::mem::take(&mut self.proposals);
         proposals.clear();
+        let mut swept_m = std::mem::take(&mut self.swept);
+        swept_m.clear();
         let slip = self.scenario.noise.skid_slip;
         let nexts = self.next_shapes.iter_mut().zip(self.next_bounds.iter_mut());
         let nows = self.shapes.iter().zip(&self.bounds);
@@ -1185,11 +1192,11 @@ impl Sim {
             let swept = (dx * dx + dy * dy).sqrt() + (bound.1 - now_bound.1).abs() + 1e-7;
             *next_shape = shape;
             *next_bound = bound;
+            swept_m.push(swept);
             proposals.push(Proposal {
                 pose: next,
                 v,
                 w_wheels,
-                swept,
                 blocked: false,
             });
         }
@@ -1198,15 +1205,13 @@ impl Sim {
         let mut hits = std::mem::take(&mut self.scratch_robots);
         hits.clear();
         // (All as slices of the fleet's length, taken once: one bounds check covers a
-        // neighbour's entries in each.)
-        let (props, shapes, bounds) = (&proposals[..n], &self.shapes[..n], &self.bounds[..n]);
+        // robot's entries in each.)
+        let (swept, shapes, bounds) = (&swept_m[..n], &self.shapes[..n], &self.bounds[..n]);
         let (next_shapes, next_bounds) = (&self.next_shapes[..n], &self.next_bounds[..n]);
-        let contact = &self.neighbours.contact[..n];
+        let props = &mut proposals[..n];
         let (obstacles, obstacle_bounds) = (&self.obstacles, &self.obstacle_bounds);
-        for i in 0..n {
-            let (shape, (c, r)) = (&next_shapes[i], next_bounds[i]);
-            let mut hit = false;
-            if !obstacles.is_empty() {
+        if !obstacles.is_empty() {
+            for (i, (shape, &(c, r))) in next_shapes.iter().zip(next_bounds).enumerate() {
                 // Every obstacle that could touch the footprint or be nearer than the
                 // smallest clearance so far lies within the bounding circle widened by
                 // that (infinite before the first: then everything is looked at).
@@ -1221,42 +1226,57 @@ impl Sim {
                     }
                     let d = clearance(shape, &obstacles[o]);
                     self.min_obstacle_clearance_m = self.min_obstacle_clearance_m.min(d.max(0.0));
-                    if d <= 0.0 {
-                        hit = true;
+                    if d <= 0.0 && !props[i].blocked {
+                        props[i].blocked = true;
+                        hits.push(i);
                     }
                 }
             }
-            for &j in &contact[i] {
-                let j = j as usize;
-                // Against the other's proposal and its current pose: neither may overlap.
-                let (other_now, other_now_bound) = (&shapes[j], bounds[j]);
-                let (other_next, other_next_bound) = (&next_shapes[j], next_bounds[j]);
-                if j > i && !apart(bounds[i], other_now_bound, self.min_robot_clearance_m) {
-                    // (A comparison, as `min` but cheaper: a NaN is no new minimum.)
-                    let d = clearance(&shapes[i], other_now);
-                    if d < self.min_robot_clearance_m {
-                        self.min_robot_clearance_m = d;
-                    }
+        }
+        // Each pair near enough to touch or to be measured, once: its current clearance,
+        // then each one's proposal against the other's current footprint and proposal
+        // (neither may overlap). The smallest clearance and the blocked robots do not
+        // depend on the order the pairs come in.
+        let mut min_robot_m = self.min_robot_clearance_m;
+        for &(i, j) in &self.neighbours.contact_pairs {
+            let (i, j) = (i as usize, j as usize);
+            let (now_i, now_j) = (bounds[i], bounds[j]);
+            if !apart(now_i, now_j, min_robot_m) {
+                // (A comparison, as `min` but cheaper: a NaN is no new minimum.)
+                let d = clearance(&shapes[i], &shapes[j]);
+                if d < min_robot_m {
+                    min_robot_m = d;
                 }
+            }
+            // Farther apart than both moves together: each proposal stays clear of the
+            // other's current and next footprint. (A NaN move: no shortcut.)
+            let moves_m = swept[i] + swept[j];
+            if apart(now_i, now_j, moves_m) && !moves_m.is_nan() {
+                continue;
+            }
+            let (next_i, next_j) = (next_bounds[i], next_bounds[j]);
+            for (a, b) in [(i, j), (j, i)] {
+                let (next_a, now_b, next_b) = if a == i {
+                    (next_i, now_j, next_j)
+                } else {
+                    (next_j, now_i, next_i)
+                };
                 // Farther from the other's current bound than its move this step: apart
                 // from both of its bounds, in one test.
-                if apart((c, r), other_now_bound, props[j].swept)
-                    || apart((c, r), other_now_bound, 0.0) && apart((c, r), other_next_bound, 0.0)
+                if apart(next_a, now_b, swept[b])
+                    || apart(next_a, now_b, 0.0) && apart(next_a, next_b, 0.0)
                 {
                     continue;
                 }
-                let d = clearance(shape, other_now).min(clearance(shape, other_next));
-                if d <= 0.0 {
-                    hit = true;
+                let shape = &next_shapes[a];
+                let d = clearance(shape, &shapes[b]).min(clearance(shape, &next_shapes[b]));
+                if d <= 0.0 && !props[a].blocked {
+                    props[a].blocked = true;
+                    hits.push(a);
                 }
             }
-            if hit {
-                hits.push(i);
-            }
         }
-        for &i in &hits {
-            proposals[i].blocked = true;
-        }
+        self.min_robot_clearance_m = min_robot_m;
         self.scratch = near;
         let mut releasing = std::mem::take(&mut self.releasing);
         releasing.clear();
@@ -1273,7 +1293,13 @@ impl Sim {
             self.bounds[i] = self.next_bounds[i];
         }
         self.scratch_robots = hits;
-        for (i, (r, p)) in self.robots.iter_mut().zip(&proposals).enumerate() {
+        for (i, ((r, p), &swept)) in self
+            .robots
+            .iter_mut()
+            .zip(&proposals)
+            .zip(&swept_m)
+            .enumerate()
+        {
             let (next, v, w) = (p.pose, p.v, p.w_wheels);
             if p.blocked {
                 if !r.in_contact {
@@ -1293,8 +1319,8 @@ impl Sim {
                 r.pose = next;
                 r.pioneer.integrate_odometry(v, w, dt);
                 // (A NaN is kept: then the lists get the exact test.)
-                if p.swept > moved_m || p.swept.is_nan() {
-                    moved_m = p.swept;
+                if swept > moved_m || swept.is_nan() {
+                    moved_m = swept;
                 }
             }
             // While the robot's state is at hand: its arrival, and whether its controller
@@ -1324,6 +1350,7 @@ impl Sim {
         self.releasing = releasing;
         proposals.clear();
         self.proposals = proposals;
+        self.swept = swept_m;
     }
 
     /// Robot `i`'s smallest clearance to the other robots and the obstacles, where that is
@@ -1783,9 +1810,10 @@ mod test {
         while sim.now_ms < 40_000 {
             sim.step();
         }
-        // They met: pressed together for most of the run, and stalled.
+        // They met: pressed together for most of the run, and stalled, but never one
+        // into the other (a missed contact lets the footprints overlap).
         assert!(
-            sim.min_robot_clearance_m < 0.005,
+            (0.0..0.005).contains(&sim.min_robot_clearance_m),
             "{}",
             sim.min_robot_clearance_m
         );
