@@ -360,6 +360,10 @@ pub struct Link {
     origin: Pose,
     /// Reconnecting after a loss: SIPs from the still-open session keep the pose current.
     resuming: bool,
+    /// Resuming, and an OPEN has gone out since the loss: a SIP may now come from a new
+    /// session, whose odometry started again at zero, so none moves the pose any more
+    /// (the robot stands: the controller's watchdog stopped it long before).
+    dislodged: bool,
     /// The SIP whose FLAGS were last checked against what we asked for.
     confirmed_at: Option<Instant>,
     /// Do not repeat ENABLE / SONAR before this.
@@ -387,6 +391,7 @@ impl Link {
             last_tx: None,
             origin: Pose::default(),
             resuming: false,
+            dislodged: false,
             confirmed_at: None,
             repeat_at: None,
         }
@@ -431,7 +436,18 @@ impl Link {
         self.sync_restarts = 0;
         self.sync_attempts = 0;
         self.resuming = false;
+        self.dislodged = false;
         self.origin = Pose::default();
+        self.start_flush(now);
+    }
+
+    /// Try the handshake again after giving up. Unlike [`Self::connect`], a link that was
+    /// resuming a lost session still is: the robot has not moved since its last SIP, so
+    /// its pose carries on from there rather than starting again at zero.
+    fn retry(&mut self, now: Instant) {
+        self.sync_timeouts = 0;
+        self.sync_restarts = 0;
+        self.sync_attempts = 0;
         self.start_flush(now);
     }
 
@@ -792,6 +808,7 @@ impl Link {
             State::Configuring { .. } | State::SwitchingBaud { .. } | State::Ready { .. }
         );
         let old_session = self.resuming
+            && !self.dislodged
             && matches!(
                 self.state,
                 State::Flushing { .. } | State::Syncing { .. } | State::Draining { .. }
@@ -863,7 +880,7 @@ impl Link {
             State::Idle | State::Failed { retry_at: None } => {}
             State::Failed { retry_at: Some(t) } => {
                 if now >= t {
-                    self.connect(now);
+                    self.retry(now);
                 }
             }
             State::Flushing { until } | State::Draining { until } => {
@@ -882,6 +899,7 @@ impl Link {
                         if self.sync_timeouts >= 4 {
                             // ARIA sends OPEN after the 4th timeout "to dislodge".
                             self.queue(Command::Open(Some(1)));
+                            self.dislodged = self.resuming;
                         }
                         self.send_sync(now, 0);
                     }
@@ -893,6 +911,7 @@ impl Link {
                     if self.resuming {
                         self.origin = self.robot.pose;
                         self.resuming = false;
+                        self.dislodged = false;
                     }
                     self.odometry.reset();
                     self.queue(Command::Open(Some(1)));
@@ -951,6 +970,7 @@ impl Link {
             self.sync_restarts = 0;
             self.sync_attempts = 0;
             self.resuming = true;
+            self.dislodged = false;
             return self.start_flush(now);
         }
         if let Some((motion, at)) = self.setpoint {
@@ -1062,6 +1082,8 @@ mod test {
         auto_baud: u8,
         /// Say nothing for a second after HOSTBAUD (the switch failed).
         silent_after_hostbaud: bool,
+        /// Ignore SYNC0, SYNC1 and SYNC2 (yet still act on an OPEN).
+        deaf_to_sync: bool,
         silent_until: Option<Instant>,
         next_sip: Instant,
         x: u16,
@@ -1080,6 +1102,7 @@ mod test {
                 motors_off: false,
                 auto_baud: 0,
                 silent_after_hostbaud: false,
+                deaf_to_sync: false,
                 silent_until: None,
                 next_sip: Instant::ZERO,
                 x: 0,
@@ -1122,7 +1145,16 @@ mod test {
                     }
                     let frame = Frame::new_checked(&raw[..]).unwrap();
                     let mut buf = [0u8; 200];
-                    match (Command::parse(&frame).unwrap(), self.open) {
+                    let cmd = Command::parse(&frame).unwrap();
+                    if self.deaf_to_sync
+                        && matches!(
+                            cmd,
+                            Command::Pulse | Command::Open(None) | Command::Close(None)
+                        )
+                    {
+                        continue;
+                    }
+                    match (cmd, self.open) {
                         (Command::Pulse, false) if self.stale_open => out.extend(self.sip()),
                         (Command::Pulse | Command::Open(None), false) => {
                             out.extend_from_slice(&raw)
@@ -1313,6 +1345,94 @@ mod test {
         srv.alive = true;
         run(&mut link, &mut srv, 6300, 9000);
         assert!(link.is_ready(), "{}", link.state());
+    }
+
+    #[test]
+    fn a_lost_session_keeps_its_pose_through_a_give_up_and_a_retry() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 2000);
+        link.set_motion(
+            ms(2000),
+            Motion {
+                vel_mm_s: 200,
+                rot_vel_deg_s: 0,
+            },
+        );
+        run(&mut link, &mut srv, 2000, 6000);
+        let before = link.robot().pose.x_mm;
+        assert!(before > 400, "{before}");
+        // The controller goes silent long enough for the link to lose it and then give
+        // up its handshake; then it comes back, its odometry zeroed by the new OPEN.
+        srv.alive = false;
+        srv.open = false;
+        let mut t = 6000;
+        while link.stats().give_ups == 0 && t < 60_000 {
+            run(&mut link, &mut srv, t, t + 100);
+            t += 100;
+        }
+        assert_eq!(link.stats().losses, 1);
+        assert!(
+            matches!(link.state(), State::Failed { .. }),
+            "{}",
+            link.state()
+        );
+        srv.alive = true;
+        run(&mut link, &mut srv, t, t + 3000);
+        assert!(link.is_ready(), "{}", link.state());
+        // The pose carries on from where it was (this fake controller reports 10 mm more
+        // at each SIP), not from zero.
+        let after = link.robot().pose.x_mm;
+        assert!(
+            after > before && after < before + 300,
+            "{before} -> {after}"
+        );
+    }
+
+    #[test]
+    fn sips_after_a_dislodging_open_do_not_move_the_pose() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 6000);
+        let before = link.robot().pose.x_mm;
+        assert!(before > 400, "{before}");
+        // The controller stops sending SIPs and ignores the SYNCs that follow, until the
+        // link's OPEN "to dislodge" after the 4th timeout opens a new session: its SIPs
+        // start again from zero.
+        srv.open = false;
+        srv.deaf_to_sync = true;
+        let opens = |srv: &FakeServer| {
+            srv.log
+                .iter()
+                .filter(|c| c.1 == emit(Command::Open(Some(1))))
+                .count()
+        };
+        let opened = opens(&srv);
+        let mut t = 6000;
+        while opens(&srv) == opened && t < 30_000 {
+            run(&mut link, &mut srv, t, t + 100);
+            t += 100;
+        }
+        assert_eq!(link.stats().losses, 1);
+        // (It sends SIPs until the link, seeing them while it syncs, closes it again.)
+        // (It sends SIPs until the link, seeing them while it syncs, closes it again.)
+        run(&mut link, &mut srv, t, t + 500);
+        srv.deaf_to_sync = false;
+        t += 500;
+        while !link.is_ready() && t < 40_000 {
+            run(&mut link, &mut srv, t, t + 100);
+            t += 100;
+        }
+        assert!(link.is_ready(), "{}", link.state());
+        // The pose carries on from where it was when the old session was lost (the new
+        // session's first SIPs add 10 mm each here), not from the new session's zero.
+        let after = link.robot().pose.x_mm;
+        assert!(
+            after >= before && after < before + 100,
+            "{before} -> {after}"
+        );
     }
 
     #[test]
