@@ -191,10 +191,32 @@ pub struct Node<R: Real> {
     last_cmd: Twist<R>,
     /// Hand mode: the hand reference the consensus moves (and neighbours receive).
     hand_ref: Option<Point<R>>,
-    /// Per disc: when its latest reading arrived, and the distance driven and heading then.
-    sonar_seen: [(Option<Instant>, R, R); 16],
+    /// Per disc: its latest reading as last seen here.
+    sonar_seen: [SonarSeen<R>; 16],
     stats: NodeStats,
     started: bool,
+}
+
+/// A disc's latest reading as the control tick last saw it: when it arrived, the
+/// distance driven and the heading then, and its range (converted once per reading, not
+/// at every tick: on the M0 the conversion is a software division).
+#[derive(Debug, Clone, Copy)]
+struct SonarSeen<R> {
+    at: Option<Instant>,
+    driven_m: R,
+    th_rad: R,
+    range_mm: u16,
+    range_m: R,
+}
+
+impl<R: Real> SonarSeen<R> {
+    const NONE: Self = SonarSeen {
+        at: None,
+        driven_m: R::ZERO,
+        th_rad: R::ZERO,
+        range_mm: 0,
+        range_m: R::ZERO,
+    };
 }
 
 fn mm_to_m<R: Real>(mm: i32) -> R {
@@ -239,7 +261,7 @@ impl<R: Real> Node<R> {
             last_input: None,
             last_cmd: Twist::zero(),
             hand_ref: None,
-            sonar_seen: [(None, R::ZERO, R::ZERO); 16],
+            sonar_seen: [SonarSeen::NONE; 16],
             stats: NodeStats::default(),
             started: false,
             cfg,
@@ -642,20 +664,25 @@ impl<R: Real> Node<R> {
         let turned = R::from_milli(260);
         let slots = r.sonar.iter().zip(ranges.iter_mut());
         for ((slot, out), seen) in slots.zip(self.sonar_seen.iter_mut()) {
-            if slot.at != seen.0 {
-                *seen = (slot.at, self.driven_m, pose.th_rad);
+            if slot.at != seen.at {
+                (seen.at, seen.driven_m, seen.th_rad) = (slot.at, self.driven_m, pose.th_rad);
             }
-            let range: R = R::from_milli(i32::from(slot.range_mm.min(5000)));
+            // (Keyed on the range itself: two readings can arrive at one instant.)
+            if slot.range_mm != seen.range_mm {
+                seen.range_mm = slot.range_mm;
+                seen.range_m = R::from_milli(i32::from(slot.range_mm.min(5000)));
+            }
+            let range = seen.range_m;
             match slot.age(now) {
                 Some(age) if age <= self.cfg.sonar_max_age => {
                     *out = Some(range);
                     any_fresh = true;
                 }
-                Some(age) if age <= self.cfg.sonar_hold => {
-                    let (_, driven_then, th_then) = *seen;
-                    if (pose.th_rad - th_then).wrap_angle().abs() <= turned {
-                        *out = Some((range - (self.driven_m - driven_then)).max(R::ZERO));
-                    }
+                Some(age)
+                    if age <= self.cfg.sonar_hold
+                        && (pose.th_rad - seen.th_rad).wrap_angle().abs() <= turned =>
+                {
+                    *out = Some((range - (self.driven_m - seen.driven_m)).max(R::ZERO));
                 }
                 _ => {}
             }
