@@ -329,6 +329,10 @@ pub struct LinkStats {
     pub sync_timeouts: u32,
     /// Commands dropped because the transmit queue was full.
     pub tx_overflows: u32,
+    /// Checksum-valid SIPs dropped because their odometry moved farther than the robot
+    /// can since the SIP before (ARIA's checksum, a sum of words, misses some pairs of
+    /// damaged bytes).
+    pub implausible_sips: u32,
 }
 
 /// How many commands can wait to be sent.
@@ -769,6 +773,10 @@ impl Link {
     }
 
     fn on_sip(&mut self, now: Instant, sip: &Sip) {
+        if !self.plausible(now, sip) {
+            self.stats.implausible_sips = self.stats.implausible_sips.wrapping_add(1);
+            return;
+        }
         self.stats.sips = self.stats.sips.wrapping_add(1);
         let r = &mut self.robot;
         self.odometry.update(sip.xpos, sip.ypos, sip.thpos_4096);
@@ -1028,6 +1036,41 @@ impl Link {
     }
 }
 
+impl Link {
+    /// Could the robot have moved as this SIP's odometry says since the last SIP taken:
+    /// no farther than at its top speeds, with some slack? A damaged SIP that passed the
+    /// checksum fails this (a flipped bit in XPOS's high byte moves it 4 m and more, and
+    /// the 15-bit unwrapping can turn the jump and its return into a lasting 32.768 m),
+    /// and is dropped whole: its other fields are as suspect.
+    fn plausible(&self, now: Instant, sip: &Sip) -> bool {
+        let (Some((dx, dy, dth)), Some(last)) = (
+            self.odometry.delta(sip.xpos, sip.ypos, sip.thpos_4096),
+            self.robot.last_sip,
+        ) else {
+            return true;
+        };
+        // (Capped: after 10 s anything within the 15-bit counters' reach is believed.)
+        let dt_ms = now.saturating_since(last).as_millis().min(10_000) as u32;
+        let l = &self.robot.limits;
+        // Compared as products in 32 bits (no division and no 64-bit multiply, library
+        // calls on the M0): units × µm per unit against µm, and 4096ths × 22 500 against
+        // °/s × ms × 256 (4096ths × 360 000 ≤ °/s × ms × 4096, over 16). The bounds keep
+        // every product under 2^32: |Δ| < 2^15 units, a factor and a top speed of 16 bits,
+        // 10 s, and no controller turning faster than 1 600 °/s.
+        let reach_um = u32::from(l.trans_vel_top_mm_s) * dt_ms + PLAUSIBLE_SLACK_MM * 1000;
+        let um_per_unit = self.robot.model.dist_conv_um.min(65_535);
+        let turn =
+            u32::from(l.rot_vel_top_deg_s.min(1600)) * dt_ms * 256 + PLAUSIBLE_SLACK_TH * 22_500;
+        dx.unsigned_abs() * um_per_unit <= reach_um
+            && dy.unsigned_abs() * um_per_unit <= reach_um
+            && dth.unsigned_abs() * 22_500 <= turn
+    }
+}
+
+/// Slack over the top speed for a SIP's move: 100 mm, and 5° (57 4096ths of a turn).
+const PLAUSIBLE_SLACK_MM: u32 = 100;
+const PLAUSIBLE_SLACK_TH: u32 = 57;
+
 /// `b` expressed in the frame whose origin is `a` (positions rotated by a's heading).
 fn compose(a: &Pose, b: &Pose) -> Pose {
     use crate::math::{Fx, Real};
@@ -1084,6 +1127,8 @@ mod test {
         silent_after_hostbaud: bool,
         /// Ignore SYNC0, SYNC1 and SYNC2 (yet still act on an OPEN).
         deaf_to_sync: bool,
+        /// XOR the next SIP's XPOS with this (a damaged SIP that still passes the checksum).
+        glitch_xpos: u16,
         silent_until: Option<Instant>,
         next_sip: Instant,
         x: u16,
@@ -1103,6 +1148,7 @@ mod test {
                 auto_baud: 0,
                 silent_after_hostbaud: false,
                 deaf_to_sync: false,
+                glitch_xpos: 0,
                 silent_until: None,
                 next_sip: Instant::ZERO,
                 x: 0,
@@ -1112,7 +1158,7 @@ mod test {
 
         fn sip(&mut self) -> Vec<u8> {
             let mut sip = Sip {
-                xpos: self.x,
+                xpos: self.x ^ core::mem::take(&mut self.glitch_xpos),
                 left_vel_mm_s: 100,
                 right_vel_mm_s: 100,
                 battery_dv: 128,
@@ -1433,6 +1479,33 @@ mod test {
             after >= before && after < before + 100,
             "{before} -> {after}"
         );
+    }
+
+    #[test]
+    fn a_damaged_sip_that_passes_the_checksum_does_not_move_the_pose() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 3000);
+        let before = link.robot().pose.x_mm;
+        let sips = link.stats().sips;
+        // XPOS's bit 12 flipped: 4.096 m away, where the 15-bit unwrapping turns the jump
+        // and its return into 32.768 m for good; then sound SIPs again.
+        srv.glitch_xpos = 0x1000;
+        run(&mut link, &mut srv, 3000, 4000);
+        assert_eq!(link.stats().implausible_sips, 1);
+        assert_eq!(
+            link.stats().sips,
+            sips + 9,
+            "the damaged SIP is dropped whole"
+        );
+        // 10 mm a SIP, the dropped one's included.
+        assert_eq!(link.robot().pose.x_mm, before + 100);
+        // A plausible move is believed, however it wraps the counters.
+        srv.x = srv.x.wrapping_add(0x7FF0);
+        run(&mut link, &mut srv, 4000, 4100);
+        assert_eq!(link.stats().implausible_sips, 1);
+        assert_eq!(link.robot().pose.x_mm, before + 100 - 0x10 + 10);
     }
 
     #[test]

@@ -90,6 +90,20 @@ impl Odometry {
         self.prev = Some((xpos, ypos, thpos_4096));
     }
 
+    /// The change the SIP's raw XPOS, YPOS and THPOS would make, as [`Self::update`] would
+    /// add it: (x units, y units, heading 4096ths in −2047..=2048); `None` before the
+    /// reference.
+    pub const fn delta(&self, xpos: u16, ypos: u16, thpos_4096: i16) -> Option<(i32, i32, i32)> {
+        match self.prev {
+            Some((px, py, pth)) => Some((
+                delta15(xpos, px),
+                delta15(ypos, py),
+                normalize_4096(thpos_4096 as i32 - pth as i32) as i32,
+            )),
+            None => None,
+        }
+    }
+
     /// Return true once a reference SIP has been seen.
     pub const fn has_reference(&self) -> bool {
         self.prev.is_some()
@@ -150,6 +164,23 @@ mod test {
         assert_eq!(o.pose(&P3DX_SH).x_mm, 400_000);
         // Old controllers: 0.485 mm per unit, converted once at the end.
         assert_eq!(o.pose(&P3DX).x_mm, 194_000);
+    }
+
+    #[test]
+    fn delta_is_what_update_adds() {
+        let mut o = Odometry::new();
+        assert_eq!(o.delta(10, 20, 30), None);
+        o.update(0x7FF0, 5, 2000);
+        assert_eq!(o.delta(0x0010, 0, -2000), Some((0x20, -5, 96)));
+        o.update(0x0010, 0, -2000);
+        assert_eq!(
+            o.pose(&P3DX_SH),
+            Pose {
+                x_mm: 0x20,
+                y_mm: -5,
+                th_4096: 96
+            }
+        );
     }
 
     #[test]
