@@ -1292,6 +1292,34 @@ mod test {
         }
     }
 
+    /// A link connected to a fresh fake controller at 0 and run to `until_ms`, with the
+    /// pose's x then.
+    fn connected(until_ms: u64) -> (Link, FakeServer, i32) {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, until_ms);
+        let x_mm = link.robot().pose.x_mm;
+        (link, srv, x_mm)
+    }
+
+    /// [`run`] from `from` in steps of 100 ms while `going` holds, to `limit` at most;
+    /// return the time reached.
+    fn run_while(
+        link: &mut Link,
+        srv: &mut FakeServer,
+        from: u64,
+        limit: u64,
+        going: impl Fn(&Link, &FakeServer) -> bool,
+    ) -> u64 {
+        let mut t = from;
+        while going(link, srv) && t < limit {
+            run(link, srv, t, t + 100);
+            t += 100;
+        }
+        t
+    }
+
     fn emit(cmd: Command<'_>) -> Vec<u8> {
         let mut buf = [0u8; 64];
         let n = cmd.emit(&mut buf).unwrap();
@@ -1395,29 +1423,15 @@ mod test {
 
     #[test]
     fn a_lost_session_keeps_its_pose_through_a_give_up_and_a_retry() {
-        let mut link = Link::new(LinkConfig::default());
-        let mut srv = FakeServer::new();
-        link.connect(ms(0));
-        run(&mut link, &mut srv, 0, 2000);
-        link.set_motion(
-            ms(2000),
-            Motion {
-                vel_mm_s: 200,
-                rot_vel_deg_s: 0,
-            },
-        );
-        run(&mut link, &mut srv, 2000, 6000);
-        let before = link.robot().pose.x_mm;
+        let (mut link, mut srv, before) = connected(6000);
         assert!(before > 400, "{before}");
         // The controller goes silent long enough for the link to lose it and then give
         // up its handshake; then it comes back, its odometry zeroed by the new OPEN.
         srv.alive = false;
         srv.open = false;
-        let mut t = 6000;
-        while link.stats().give_ups == 0 && t < 60_000 {
-            run(&mut link, &mut srv, t, t + 100);
-            t += 100;
-        }
+        let t = run_while(&mut link, &mut srv, 6000, 60_000, |l, _| {
+            l.stats().give_ups == 0
+        });
         assert_eq!(link.stats().losses, 1);
         assert!(
             matches!(link.state(), State::Failed { .. }),
@@ -1438,11 +1452,7 @@ mod test {
 
     #[test]
     fn sips_after_a_dislodging_open_do_not_move_the_pose() {
-        let mut link = Link::new(LinkConfig::default());
-        let mut srv = FakeServer::new();
-        link.connect(ms(0));
-        run(&mut link, &mut srv, 0, 6000);
-        let before = link.robot().pose.x_mm;
+        let (mut link, mut srv, before) = connected(6000);
         assert!(before > 400, "{before}");
         // The controller stops sending SIPs and ignores the SYNCs that follow, until the
         // link's OPEN "to dislodge" after the 4th timeout opens a new session: its SIPs
@@ -1456,21 +1466,12 @@ mod test {
                 .count()
         };
         let opened = opens(&srv);
-        let mut t = 6000;
-        while opens(&srv) == opened && t < 30_000 {
-            run(&mut link, &mut srv, t, t + 100);
-            t += 100;
-        }
+        let t = run_while(&mut link, &mut srv, 6000, 30_000, |_, s| opens(s) == opened);
         assert_eq!(link.stats().losses, 1);
-        // (It sends SIPs until the link, seeing them while it syncs, closes it again.)
         // (It sends SIPs until the link, seeing them while it syncs, closes it again.)
         run(&mut link, &mut srv, t, t + 500);
         srv.deaf_to_sync = false;
-        t += 500;
-        while !link.is_ready() && t < 40_000 {
-            run(&mut link, &mut srv, t, t + 100);
-            t += 100;
-        }
+        run_while(&mut link, &mut srv, t + 500, 40_000, |l, _| !l.is_ready());
         assert!(link.is_ready(), "{}", link.state());
         // The pose carries on from where it was when the old session was lost (the new
         // session's first SIPs add 10 mm each here), not from the new session's zero.
@@ -1483,11 +1484,7 @@ mod test {
 
     #[test]
     fn a_damaged_sip_that_passes_the_checksum_does_not_move_the_pose() {
-        let mut link = Link::new(LinkConfig::default());
-        let mut srv = FakeServer::new();
-        link.connect(ms(0));
-        run(&mut link, &mut srv, 0, 3000);
-        let before = link.robot().pose.x_mm;
+        let (mut link, mut srv, before) = connected(3000);
         let sips = link.stats().sips;
         // XPOS's bit 12 flipped: 4.096 m away, where the 15-bit unwrapping turns the jump
         // and its return into 32.768 m for good; then sound SIPs again.
