@@ -24,7 +24,8 @@
 //! speed so the robot can always stop before the nearest corridor echo; it is what makes
 //! "an obstacle inside the stop region gives zero forward speed" hold whatever the rules
 //! say; it also caps the speed at a crawl while any of the four central front discs has
-//! no reading (unknown is not free). One deliberate exception to the plain weighted mean: turn commands of opposite
+//! no reading, or while the robot turns toward a side one of whose discs has none (unknown
+//! is not free: on a bad serial line, a corner the turn sweeps toward may be unseen). One deliberate exception to the plain weighted mean: turn commands of opposite
 //! sign do not cancel (two rules pulling left and right would leave the robot standing
 //! between them); the heavier direction wins, with hysteresis, and an exact tie keeps
 //! right.
@@ -77,7 +78,8 @@ pub struct AvoidConfig<R> {
     pub start_full_m: R,
     /// Distance driven from which it is no longer the start.
     pub start_end_m: R,
-    /// The speed cap while a front disc (±10°, ±30°) has no reading: unknown is not free.
+    /// The speed cap while a front disc (±10°, ±30°) has no reading, or while turning toward
+    /// a side one of whose discs (50°, 90°) has none: unknown is not free.
     pub blind_vel_m_s: R,
 }
 
@@ -666,7 +668,16 @@ impl<R: Real> Avoider<R> {
         } else {
             self.governor_m_s(nearest_clear)
         };
-        if input.range_m[2..=5].iter().any(Option::is_none) {
+        // Turning toward a side with a disc of no reading (0, 1 left; 6, 7 right): a crawl
+        // too, as for the central discs.
+        let side_blind = if w < R::ZERO {
+            input.range_m[6..=7].iter().any(Option::is_none)
+        } else if w > R::ZERO {
+            input.range_m[0..=1].iter().any(Option::is_none)
+        } else {
+            false
+        };
+        if side_blind || input.range_m[2..=5].iter().any(Option::is_none) {
             governor = governor.min(c.blind_vel_m_s);
         }
         let cmd = Twist {

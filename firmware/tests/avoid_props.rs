@@ -348,6 +348,48 @@ fn open_road_skips_memberships() {
     assert_eq!(out.cmd, all.cmd);
 }
 
+/// Turning toward a side with a disc of no reading (a lost SIP's, on a bad line) is a
+/// crawl, as with a central disc unknown: the side discs are what would see a box corner
+/// the turn sweeps toward. Turning the other way, or with every reading in, is not.
+#[test]
+fn turning_toward_an_unknown_side_is_a_crawl() {
+    // The goal 45° to the right or left, nothing in sight.
+    let toward = |gy: f64, unknown: usize| {
+        let mut s = ahead(3, 5.0);
+        (s.gx, s.gy) = (2.0, gy);
+        s.ranges[unknown] = None;
+        s
+    };
+    for (gy, disc, crawl) in [
+        (-2.0, 7, true),
+        (-2.0, 6, true),
+        (2.0, 0, true),
+        (2.0, 1, true),
+        (-2.0, 0, false),
+        (2.0, 7, false),
+        (-2.0, 15, false),
+    ] {
+        let s = toward(gy, disc);
+        let f = avoider::<f32>(&P3DX_SH, 1).step(&s.f32()).cmd;
+        let x = avoider::<Fx>(&P3DX_SH, 1).step(&s.fx()).cmd;
+        assert!(
+            f.rot_vel_rad_s * gy as f32 > 0.0,
+            "turns toward the goal: {f:?}"
+        );
+        if crawl {
+            assert!(
+                f.vel_m_s <= 0.1 + 1e-6 && x.vel_m_s <= Fx::from_milli(100),
+                "{gy} {disc}: {f:?} {x:?}"
+            );
+        } else {
+            assert!(
+                f.vel_m_s > 0.2 && x.vel_m_s > Fx::from_milli(200),
+                "{gy} {disc}: {f:?} {x:?}"
+            );
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(cfg())]
 
