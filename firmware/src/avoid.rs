@@ -25,7 +25,8 @@
 //! "an obstacle inside the stop region gives zero forward speed" hold whatever the rules
 //! say; it also caps the speed at a crawl while any of the four central front discs has
 //! no reading, or while the robot turns toward a side one of whose discs has none (unknown
-//! is not free: on a bad serial line, a corner the turn sweeps toward may be unseen). One deliberate exception to the plain weighted mean: turn commands of opposite
+//! is not free: on a bad serial line, a corner the turn sweeps toward may be unseen). One
+//! deliberate exception to the plain weighted mean: turn commands of opposite
 //! sign do not cancel (two rules pulling left and right would leave the robot standing
 //! between them); the heavier direction wins, with hysteresis, and an exact tie keeps
 //! right.
@@ -79,7 +80,7 @@ pub struct AvoidConfig<R> {
     /// Distance driven from which it is no longer the start.
     pub start_end_m: R,
     /// The speed cap while a front disc (±10°, ±30°) has no reading, or while turning toward
-    /// a side one of whose discs (50°, 90°) has none: unknown is not free.
+    /// a side one of whose discs (±50°, ±90°) has none: unknown is not free.
     pub blind_vel_m_s: R,
 }
 

@@ -773,13 +773,15 @@ impl Link {
     }
 
     fn on_sip(&mut self, now: Instant, sip: &Sip) {
-        if !self.plausible(now, sip) {
+        let delta = self.odometry.delta(sip.xpos, sip.ypos, sip.thpos_4096);
+        if !self.plausible(now, delta) {
             self.stats.implausible_sips = self.stats.implausible_sips.wrapping_add(1);
             return;
         }
         self.stats.sips = self.stats.sips.wrapping_add(1);
         let r = &mut self.robot;
-        self.odometry.update(sip.xpos, sip.ypos, sip.thpos_4096);
+        self.odometry
+            .apply(delta, sip.xpos, sip.ypos, sip.thpos_4096);
         r.pose = compose(&self.origin, &self.odometry.pose(r.model));
         r.last_sip = Some(now);
         r.left_vel_mm_s = sip.left_vel_mm_s;
@@ -1037,16 +1039,14 @@ impl Link {
 }
 
 impl Link {
-    /// Could the robot have moved as this SIP's odometry says since the last SIP taken:
+    /// Could the robot have moved as a SIP's odometry change (`delta`, from
+    /// [`Odometry::delta`]) says since the last SIP taken:
     /// no farther than at its top speeds, with some slack? A damaged SIP that passed the
     /// checksum fails this (a flipped bit in XPOS's high byte moves it 4 m and more, and
     /// the 15-bit unwrapping can turn the jump and its return into a lasting 32.768 m),
     /// and is dropped whole: its other fields are as suspect.
-    fn plausible(&self, now: Instant, sip: &Sip) -> bool {
-        let (Some((dx, dy, dth)), Some(last)) = (
-            self.odometry.delta(sip.xpos, sip.ypos, sip.thpos_4096),
-            self.robot.last_sip,
-        ) else {
+    fn plausible(&self, now: Instant, delta: Option<(i32, i32, i32)>) -> bool {
+        let (Some((dx, dy, dth)), Some(last)) = (delta, self.robot.last_sip) else {
             return true;
         };
         // (Capped: after 10 s anything within the 15-bit counters' reach is believed.)

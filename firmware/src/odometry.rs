@@ -81,10 +81,16 @@ impl Odometry {
 
     /// Feed the raw XPOS, YPOS and THPOS of a SIP.
     pub fn update(&mut self, xpos: u16, ypos: u16, thpos_4096: i16) {
-        if let Some((px, py, pth)) = self.prev {
-            self.x_units = self.x_units.wrapping_add(delta15(xpos, px));
-            self.y_units = self.y_units.wrapping_add(delta15(ypos, py));
-            let dth = i32::from(thpos_4096) - i32::from(pth);
+        let delta = self.delta(xpos, ypos, thpos_4096);
+        self.apply(delta, xpos, ypos, thpos_4096);
+    }
+
+    /// [`Self::update`] with the change already worked out by [`Self::delta`] for the
+    /// same raw values (a caller that looked at it first need not work it out again).
+    pub fn apply(&mut self, delta: Option<(i32, i32, i32)>, xpos: u16, ypos: u16, thpos_4096: i16) {
+        if let Some((dx, dy, dth)) = delta {
+            self.x_units = self.x_units.wrapping_add(dx);
+            self.y_units = self.y_units.wrapping_add(dy);
             self.th_4096 = normalize_4096(i32::from(self.th_4096) + dth);
         }
         self.prev = Some((xpos, ypos, thpos_4096));
