@@ -1254,13 +1254,8 @@ impl Sim {
             if apart(now_i, now_j, moves_m) && !moves_m.is_nan() {
                 continue;
             }
-            let (next_i, next_j) = (next_bounds[i], next_bounds[j]);
             for (a, b) in [(i, j), (j, i)] {
-                let (next_a, now_b, next_b) = if a == i {
-                    (next_i, now_j, next_j)
-                } else {
-                    (next_j, now_i, next_i)
-                };
+                let (next_a, now_b, next_b) = (next_bounds[a], bounds[b], next_bounds[b]);
                 // Farther from the other's current bound than its move this step: apart
                 // from both of its bounds, in one test.
                 if apart(next_a, now_b, swept[b])
