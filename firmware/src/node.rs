@@ -91,9 +91,16 @@ pub struct NodeConfig {
     pub sonar_hold: Duration,
     /// A neighbour state older than this is ignored (hand mode stops without it).
     pub neighbour_max_age: Duration,
-    /// Broadcast our neighbour state this often (hand mode needs it fast; goal mode only
-    /// keeps the fleet informed: the controller avoids by sonar).
+    /// Hand mode: broadcast our neighbour state this often (the neighbours' consensus
+    /// reads it; see [`Self::neighbour_max_age`]). In goal mode, the least time between two
+    /// states.
     pub state_period: Duration,
+    /// Goal mode: broadcast our state this often, and also as soon as the phase has changed
+    /// (no sooner than [`Self::state_period`] after the last). In goal mode no robot's
+    /// controller reads another's state (it avoids by sonar): the state is telemetry for an
+    /// operator, who learns of an arrival or a fault at once and sees the pose once a
+    /// second, and the radio carries a fifth of the frames a 200 ms rate would send.
+    pub telemetry_period: Duration,
 }
 
 impl NodeConfig {
@@ -120,6 +127,7 @@ impl NodeConfig {
             sonar_hold: Duration::from_millis(3000),
             neighbour_max_age: Duration::from_millis(500),
             state_period: Duration::from_millis(200),
+            telemetry_period: Duration::from_millis(1000),
         }
     }
 }
@@ -185,7 +193,8 @@ pub struct Node<R: Real> {
     last_sip: Option<Instant>,
     last_tick: Option<Instant>,
     neighbours: [Option<(NeighbourState, Instant)>; MAX_ROBOTS],
-    next_state: Instant,
+    /// When our last state went out, and the phase it told.
+    state_sent: Option<(Instant, Phase)>,
     last_output: Option<AvoidOutput<R>>,
     last_input: Option<AvoidInput<R>>,
     last_cmd: Twist<R>,
@@ -256,7 +265,7 @@ impl<R: Real> Node<R> {
             last_sip: None,
             last_tick: None,
             neighbours: [None; MAX_ROBOTS],
-            next_state: Instant::ZERO,
+            state_sent: None,
             last_output: None,
             last_input: None,
             last_cmd: Twist::zero(),
@@ -467,8 +476,8 @@ impl<R: Real> Node<R> {
         // One frame per call: a consensus round first, then our state when it is due.
         let msg = if let Some(g) = self.agreement.as_mut().and_then(|a| a.poll_message(now)) {
             Message::ConsensusGoal(g)
-        } else if now >= self.next_state {
-            self.next_state = now + self.cfg.state_period;
+        } else if now >= self.state_due() {
+            self.state_sent = Some((now, self.phase));
             Message::NeighbourState(self.state_message(now))
         } else {
             return None;
@@ -482,9 +491,21 @@ impl<R: Real> Node<R> {
         }
     }
 
+    /// When our next state is due: at once before the first; in hand mode a state period
+    /// after the last; in goal mode a telemetry period after it, or a state period after it
+    /// once the phase differs from the one it told.
+    fn state_due(&self) -> Instant {
+        match self.state_sent {
+            None => Instant::ZERO,
+            Some((at, _)) if self.cfg.mode == Mode::Hand => at + self.cfg.state_period,
+            Some((at, told)) if told != self.phase => at + self.cfg.state_period,
+            Some((at, _)) => at + self.cfg.telemetry_period,
+        }
+    }
+
     /// Return when the node next needs a call, at the latest.
     pub fn poll_at(&self) -> Instant {
-        let mut t = self.next_state;
+        let mut t = self.state_due();
         if let Some(l) = self.link.poll_at() {
             t = t.min(l);
         }
@@ -500,7 +521,6 @@ impl<R: Real> Node<R> {
     fn ensure_started(&mut self, now: Instant) {
         if !self.started {
             self.started = true;
-            self.next_state = now;
             self.link.connect(now);
             self.start_agreement(now);
         }

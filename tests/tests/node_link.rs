@@ -4,7 +4,7 @@
 #![allow(missing_docs)]
 
 use firmware::math::Fx;
-use firmware::node::{Fault, Node, NodeConfig, WorldPose};
+use firmware::node::{Fault, Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use firmware::wire::{Command, Receiver};
 use host_sim::arcos::{OdometryNoise, SimPioneer};
@@ -20,6 +20,11 @@ struct Bench {
     /// Commands the Pioneer received, with time.
     sent: Vec<(u64, Vec<u8>)>,
     rx: Receiver,
+    /// The neighbour states the node broadcast (time, the phase they told), as an operator
+    /// hears them; and the node's phase after each step.
+    states: Vec<(u64, Phase)>,
+    phases: Vec<(u64, Phase)>,
+    operator: Endpoint,
 }
 
 impl Bench {
@@ -36,6 +41,9 @@ impl Bench {
             line_up: true,
             sent: Vec::new(),
             rx: Receiver::new(),
+            states: Vec::new(),
+            phases: Vec::new(),
+            operator: Endpoint::new(SIM_KEY, OPERATOR_ID, 0),
         }
     }
 
@@ -62,7 +70,12 @@ impl Bench {
         if self.line_up {
             self.node.handle_aria(now, &out);
         }
-        while self.node.poll_radio(now, &mut buf).is_some() {}
+        while let Some(n) = self.node.poll_radio(now, &mut buf) {
+            if let Ok((_, Message::NeighbourState(s))) = self.operator.open(&buf[..n]) {
+                self.states.push((self.t, s.phase));
+            }
+        }
+        self.phases.push((self.t, self.node.phase()));
         self.t += 10;
     }
 
@@ -195,4 +208,59 @@ fn mission_and_fleet_stop_from_the_operator() {
             .iter()
             .any(|c| c.1 == vel(Command::EStop))
     );
+}
+
+#[test]
+fn goal_mode_states_go_out_once_a_second_and_at_once_on_a_new_phase() {
+    let mut b = Bench::new(cfg_with_goal());
+    b.run_until(4000);
+    // A stall: the operator hears of the fault at once.
+    b.pioneer.stalled = true;
+    b.run_until(4500);
+    b.pioneer.stalled = false;
+    b.run_until(9000);
+    let phases: Vec<Phase> = b.states.iter().map(|s| s.1).collect();
+    for want in [Phase::Connecting, Phase::Driving, Phase::Fault] {
+        assert!(
+            phases.contains(&want),
+            "no {want:?} state in {:?}",
+            b.states
+        );
+    }
+    // About one a second: at most 200 ms and at least 1 s apart while the phase holds.
+    for w in b.states.windows(2) {
+        let (gap, same) = (w[1].0 - w[0].0, w[1].1 == w[0].1);
+        assert!(gap >= 200, "{gap} ms between {w:?}");
+        if same {
+            assert!((1000..=1010).contains(&gap), "{gap} ms between {w:?}");
+        }
+    }
+    assert!(b.states.len() <= 9 + 8, "{} states in 9 s", b.states.len());
+    // Every phase the node held for 200 ms was told within 200 ms of its start.
+    for run in b.phases.chunk_by(|x, y| x.1 == y.1) {
+        let (start, p) = run[0];
+        let end = run[run.len() - 1].0 + 10;
+        if end - start >= 200 {
+            assert!(
+                b.states
+                    .iter()
+                    .any(|s| s.1 == p && (start..=start + 200).contains(&s.0)),
+                "{p:?} from {start} ms not told by {} ms: {:?}",
+                start + 200,
+                b.states
+            );
+        }
+    }
+}
+
+#[test]
+fn hand_mode_states_go_out_every_state_period() {
+    let mut cfg = NodeConfig::new(1, WorldPose::default(), SIM_KEY);
+    cfg.mode = Mode::Hand;
+    let mut b = Bench::new(cfg);
+    b.run_until(3000);
+    assert!(b.states.len() >= 14, "{} states in 3 s", b.states.len());
+    for w in b.states.windows(2) {
+        assert_eq!(w[1].0 - w[0].0, 200, "{w:?}");
+    }
 }
