@@ -520,10 +520,20 @@ impl<R: Real> Node<R> {
 
     fn ensure_started(&mut self, now: Instant) {
         if !self.started {
-            self.started = true;
-            self.link.connect(now);
-            self.start_agreement(now);
+            self.start(now);
         }
+    }
+
+    /// The first call's work: connect, and start agreeing on goals. Out of line, so that
+    /// the agreement's construction does not enlarge the frames of the calls that only
+    /// check `started` (inlined into them, it added 2.1 kB to the M0's stack in every
+    /// control tick).
+    #[cold]
+    #[inline(never)]
+    fn start(&mut self, now: Instant) {
+        self.started = true;
+        self.link.connect(now);
+        self.start_agreement(now);
     }
 
     fn start_agreement(&mut self, now: Instant) {
