@@ -177,6 +177,8 @@ pub struct SimRobot {
     /// Its sonar discs' headings (sin, cos) and positions: one table per model, shared by
     /// its robots (so a thousand robots' sonar reads one table, not a thousand).
     sonar_discs: SonarDiscs,
+    /// Each disc's cone sectors at the heading they were worked out for.
+    cones: ConeSectors,
     /// Start pose.
     pub start: (f64, f64, f64),
     /// Samples.
@@ -506,6 +508,37 @@ fn sonar_sectors(a: V2, b: V2, r_m: f64, arm_m: f64, skin_m: f64) -> (u16, u16) 
 /// The sectors (see [`sector`]) of the directions within 15° of the angle `axis_rad`:
 /// those from 16° before it to 16° after, by the angle itself (the degree to spare covers
 /// any rounding between the angle and the direction vectors the rays are cast along).
+/// A robot's discs' [`cone_sectors`], kept while its heading stays the same (a robot
+/// driving straight fires each disc at the same heading, firing after firing).
+#[derive(Debug, Clone, Copy, Default)]
+struct ConeSectors {
+    /// The heading's bits.
+    th_bits: u64,
+    /// The discs whose entry holds for that heading.
+    known: u16,
+    sectors: [u16; 16],
+}
+
+impl ConeSectors {
+    /// [`cone_sectors`] of `th + heading_rad`, disc `disc`'s axis at heading `th`.
+    #[inline]
+    fn of(&mut self, disc: usize, th: f64, heading_rad: f64) -> u16 {
+        if th.to_bits() != self.th_bits {
+            (self.th_bits, self.known) = (th.to_bits(), 0);
+        }
+        let bit = 1u16 << (disc & 15);
+        match self.sectors.get_mut(disc) {
+            Some(s) if self.known & bit != 0 => *s,
+            Some(s) => {
+                *s = cone_sectors(th + heading_rad);
+                self.known |= bit;
+                *s
+            }
+            None => cone_sectors(th + heading_rad),
+        }
+    }
+}
+
 fn cone_sectors(axis_rad: f64) -> u16 {
     const PER_SECTOR: f64 = 16.0 / std::f64::consts::TAU;
     const HALF: f64 = 16.0 / 22.5;
@@ -710,6 +743,7 @@ impl Sim {
                 in_contact: false,
                 far_until_path_m: f64::NEG_INFINITY,
                 sonar_discs: discs_of(model),
+                cones: ConeSectors::default(),
                 trig: crate::arcos::SinCos::default(),
                 hand_m: scenario
                     .formation
@@ -1400,7 +1434,7 @@ impl Sim {
             scratch_robots: others,
             ..
         } = self;
-        let r = &robots[i];
+        let r = &mut robots[i];
         let (x, y, th) = r.pose;
         let SonarDisc {
             heading_rad,
@@ -1418,7 +1452,7 @@ impl Sim {
         // casting every ray at everything near).
         others.clear();
         // The sectors the cone's rays point into: a robot outside them is not tested.
-        let cone = cone_sectors(th + heading_rad);
+        let cone = r.cones.of(disc, th, heading_rad);
         // (A slice: its length and address stay in registers through the loop.)
         let bounds: &[(V2, f64)] = bounds;
         for &(j, sectors) in &neighbours.sonar[i] {
@@ -1500,6 +1534,25 @@ impl Sim {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    /// The kept sectors are always those worked out afresh, whatever the order of discs
+    /// and headings (a heading kept, changed, back again, −0.0 after 0.0).
+    #[test]
+    fn kept_cone_sectors_are_fresh_ones() {
+        let mut kept = ConeSectors::default();
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let headings = [0.0, -0.0, 0.3, 0.3 + 1e-16, -3.1, 3.2, 1e10, f64::NAN];
+        for _ in 0..5000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let disc = (x % 16) as usize;
+            let th = headings[((x >> 8) % 8) as usize];
+            let h = [1.57, 0.87, 0.52, 0.17, -0.17, -0.52, -0.87, -1.57][disc % 8];
+            let got = kept.of(disc, th, h);
+            assert_eq!(got, cone_sectors(th + h), "disc {disc} at {th}");
+        }
+    }
 
     #[test]
     fn ceil_u64_is_ceil() {
