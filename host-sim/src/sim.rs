@@ -505,9 +505,6 @@ fn sonar_sectors(a: V2, b: V2, r_m: f64, arm_m: f64, skin_m: f64) -> (u16, u16) 
     )
 }
 
-/// The sectors (see [`sector`]) of the directions within 15° of the angle `axis_rad`:
-/// those from 16° before it to 16° after, by the angle itself (the degree to spare covers
-/// any rounding between the angle and the direction vectors the rays are cast along).
 /// A robot's discs' [`cone_sectors`], kept while its heading stays the same (a robot
 /// driving straight fires each disc at the same heading, firing after firing).
 #[derive(Debug, Clone, Copy, Default)]
@@ -516,6 +513,7 @@ struct ConeSectors {
     th_bits: u64,
     /// The discs whose entry holds for that heading.
     known: u16,
+    /// Each disc's sectors, where `known` has its bit.
     sectors: [u16; 16],
 }
 
@@ -539,6 +537,9 @@ impl ConeSectors {
     }
 }
 
+/// The sectors (see [`sector`]) of the directions within 15° of the angle `axis_rad`:
+/// those from 16° before it to 16° after, by the angle itself (the degree to spare covers
+/// any rounding between the angle and the direction vectors the rays are cast along).
 fn cone_sectors(axis_rad: f64) -> u16 {
     const PER_SECTOR: f64 = 16.0 / std::f64::consts::TAU;
     const HALF: f64 = 16.0 / 22.5;
