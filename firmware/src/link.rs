@@ -436,13 +436,10 @@ impl Link {
 
     /// Start connecting (from any state; an open connection starts over).
     pub fn connect(&mut self, now: Instant) {
-        self.sync_timeouts = 0;
-        self.sync_restarts = 0;
-        self.sync_attempts = 0;
         self.resuming = false;
         self.dislodged = false;
         self.origin = Pose::default();
-        self.start_flush(now);
+        self.retry(now);
     }
 
     /// Try the handshake again after giving up. Unlike [`Self::connect`], a link that was
