@@ -273,9 +273,12 @@ pub struct Sim {
     shapes: Vec<Shape>,
     bounds: Vec<(V2, f64)>,
     /// Reused buffers: obstacle (or, in the neighbour lists, robot) indices; the robots
-    /// in a sonar cone, or blocked this step; those leaving a contact.
+    /// blocked this step; those leaving a contact.
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
+    /// Reused: the shapes in a sonar cone, each with the nearest its bounding circle comes
+    /// to the sensor, m, and which it is ([`InCone`]).
+    in_cone: Vec<(f64, InCone)>,
     releasing: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
@@ -307,23 +310,31 @@ const SONAR_HALF_CONE_SEC: f64 = 1.035_276_180_410_083;
 /// its reach, touch the disc `(c, r)`? A test that may say yes too often, never no too
 /// often (the rays cast after it decide the echo): a disc meeting the cone has its centre
 /// within `r` of the cone, so on the inner side of both cone edges pushed out by `r`,
-/// `|lateral| <= along · tan h + r / cos h`, and within reach + r of the apex.
-fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> bool {
+/// `|lateral| <= along · tan h + r / cos h`, and within reach + r of the apex. Yes comes
+/// with the centre's squared distance from `o`.
+fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> Option<f64> {
     let (vx, vy) = (c.x - o.x, c.y - o.y);
     let along = vx * axis.x + vy * axis.y;
     // Half of the neighbours are behind the sensor: tell them first, from `along` alone
     // (a disc that reaches the cone has a point with `along >= 0`).
     if along < -r - 1e-9 {
-        return false;
+        return None;
     }
     let d2 = vx * vx + vy * vy;
     let reach = SONAR_REACH_M + r + 1e-6;
     if d2 > reach * reach {
-        return false;
+        return None;
     }
     let lateral = vx * axis.y - vy * axis.x;
     // (1 nm for rounding, at these metre scales.)
-    lateral.abs() <= along * SONAR_HALF_CONE_TAN + r * SONAR_HALF_CONE_SEC + 1e-9
+    (lateral.abs() <= along * SONAR_HALF_CONE_TAN + r * SONAR_HALF_CONE_SEC + 1e-9).then_some(d2)
+}
+
+/// A shape in a sonar cone: a robot's footprint or an obstacle, by index.
+#[derive(Debug, Clone, Copy)]
+enum InCone {
+    Robot(u32),
+    Obstacle(u32),
 }
 
 /// Are the bounding circles `a` and `b` more than `m` (>= 0) apart, for sure? Then so are
@@ -801,6 +812,7 @@ impl Sim {
             bounds: Vec::new(),
             scratch: Vec::new(),
             scratch_robots: Vec::new(),
+            in_cone: Vec::new(),
             releasing: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
@@ -1432,7 +1444,7 @@ impl Sim {
             obstacle_bounds,
             obstacle_grid,
             scratch: near,
-            scratch_robots: others,
+            in_cone: cands,
             ..
         } = self;
         let r = &mut robots[i];
@@ -1451,7 +1463,7 @@ impl Sim {
         // Only what a ray of the cone can reach: within range and inside the 30° cone
         // (a conservative test on bounding circles, so the echoes are exactly those of
         // casting every ray at everything near).
-        others.clear();
+        cands.clear();
         // The sectors the cone's rays point into: a robot outside them is not tested.
         let cone = r.cones.of(disc, th, heading_rad);
         // (A slice: its length and address stay in registers through the loop.)
@@ -1461,11 +1473,10 @@ impl Sim {
                 continue;
             }
             let (c, r) = bounds[j as usize];
-            if in_cone(o, axis, c, r) {
-                others.push(j as usize);
+            if let Some(d2) = in_cone(o, axis, c, r) {
+                cands.push((d2.sqrt() - r, InCone::Robot(j)));
             }
         }
-        near.clear();
         if !obstacles.is_empty() {
             // The sector's bounding box: the apex and points along the 5 m arc, widened by
             // more than the arc's sagitta between them.
@@ -1483,24 +1494,37 @@ impl Sim {
                 V2::new(lo.x - pad, lo.y - pad),
                 V2::new(hi.x + pad, hi.y + pad),
             );
+            near.clear();
             obstacle_grid.query_box(lo, hi, near);
-            near.retain(|&k| {
+            for &k in near.iter() {
                 let (c, r) = obstacle_bounds[k];
-                in_cone(o, axis, c, r)
-            });
+                if let Some(d2) = in_cone(o, axis, c, r) {
+                    cands.push((d2.sqrt() - r, InCone::Obstacle(k as u32)));
+                }
+            }
         }
         let mut best = f64::INFINITY;
-        if !near.is_empty() || !others.is_empty() {
+        if !cands.is_empty() {
             // Seven rays across the 30° cone, 5° apart; the nearest echo wins.
             let rays: [V2; 7] = std::array::from_fn(|k| {
                 let (c, s) = ROT[2 * k];
                 turned(c, s)
             });
-            let shapes = near
-                .iter()
-                .map(|&o| &obstacles[o])
-                .chain(others.iter().map(|&j| &shapes[j]));
-            for sh in shapes {
+            // Nearest bound first: a shape whose bounding circle stays farther from the
+            // sensor than the nearest echo so far has no nearer echo, and is passed over
+            // (the nearest echo is the same as from casting at every shape, in any order).
+            if cands.len() > 1 {
+                cands.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            }
+            for &(near_m, which) in cands.iter() {
+                // (1 nm for rounding; an infinite `best` passes everything.)
+                if near_m > best + 1e-9 {
+                    continue;
+                }
+                let sh = match which {
+                    InCone::Robot(j) => &shapes[j as usize],
+                    InCone::Obstacle(k) => &obstacles[k as usize],
+                };
                 sh.rays(o, &rays, |k, t| {
                     if specular_deg > 0.0 {
                         let d = rays[k];
@@ -1553,6 +1577,65 @@ mod test {
             let got = kept.of(disc, th, h);
             assert_eq!(got, cone_sectors(th + h), "disc {disc} at {th}");
         }
+    }
+
+    /// Every disc's echo is the nearest of its seven rays cast at everything there is
+    /// (every other robot, every obstacle), however much of that the sectors, the cone
+    /// filter and the nearest-first pass over: in random rooms (`gen room`'s defaults)
+    /// and in a small circle swap whose robots crowd in the middle, second by second.
+    #[test]
+    fn a_sonar_echo_is_the_nearest_of_casting_at_everything() {
+        let (mut fired, mut echoes) = (0, 0);
+        let scenarios = (1..=3)
+            .map(|seed| (crate::scenario::random_room(12, 4, 10.0, seed), seed))
+            .chain([(crate::scenario::circle_swap(16, 3.0, 30.0), 1)]);
+        for (scenario, seed) in scenarios {
+            let mut sim = Sim::new(scenario, seed).unwrap();
+            for step in 1..=2000 {
+                sim.step();
+                if step % 100 != 0 {
+                    continue;
+                }
+                for i in 0..sim.robots.len() {
+                    let (x, y, th) = sim.robots[i].pose;
+                    let (s_th, c_th) = sim.robots[i].trig.of(th);
+                    let discs = sim.robots[i].sonar_discs.clone();
+                    for (disc, d) in discs.iter().enumerate() {
+                        let o = V2::new(
+                            x + d.x_m * c_th - d.y_m * s_th,
+                            y + d.x_m * s_th + d.y_m * c_th,
+                        );
+                        let (s_d, c_d) = d.turn;
+                        let axis = V2::new(c_th * c_d - s_th * s_d, s_th * c_d + c_th * s_d);
+                        let others = sim.shapes.iter().enumerate().filter(|&(j, _)| j != i);
+                        let mut best = f64::INFINITY;
+                        for sh in sim.obstacles.iter().chain(others.map(|(_, s)| s)) {
+                            for &(c, s) in ROT.iter().step_by(2) {
+                                let ray = V2::new(axis.x * c - axis.y * s, axis.x * s + axis.y * c);
+                                if let Some(t) = sh.ray(o, ray) {
+                                    best = best.min(t);
+                                }
+                            }
+                        }
+                        let want = if best > SONAR_REACH_M {
+                            5000
+                        } else {
+                            crate::arcos::round_as(best.max(0.1) * 1000.0, 0, u16::MAX)
+                        };
+                        let got = sim.sonar(i, disc, V2::new(c_th, s_th));
+                        assert_eq!(
+                            got,
+                            Some(want),
+                            "seed {seed} step {step} robot {i} disc {disc}"
+                        );
+                        fired += 1;
+                        echoes += usize::from(want < 5000);
+                    }
+                }
+            }
+        }
+        // Most discs have something within reach in a 6 m room.
+        assert!(echoes > fired / 2, "{echoes} echoes of {fired}");
     }
 
     #[test]
@@ -1684,7 +1767,7 @@ mod test {
                 disc.ray(o, V2::new(t.cos(), t.sin()))
                     .is_some_and(|d| d <= SONAR_REACH_M)
             });
-            let keep = in_cone(o, axis, c, r);
+            let keep = in_cone(o, axis, c, r).is_some();
             assert!(
                 keep || !reached,
                 "dropped a disc in reach: {o:?} {axis:?} {c:?} {r}"
