@@ -692,6 +692,10 @@ impl<R: Real> Node<R> {
         let mut any_fresh = false;
         let r = self.link.robot();
         let turned = R::from_milli(260);
+        // Fresh: arrived at most `sonar_max_age` ago; held: at most `sonar_hold` ago (a
+        // slot that never had a reading is neither: `None` is below every `Some`).
+        let fresh_from = Some(now.saturating_sub(self.cfg.sonar_max_age));
+        let held_from = Some(now.saturating_sub(self.cfg.sonar_hold));
         let slots = r.sonar.iter().zip(ranges.iter_mut());
         for ((slot, out), seen) in slots.zip(self.sonar_seen.iter_mut()) {
             if slot.at != seen.at {
@@ -703,18 +707,13 @@ impl<R: Real> Node<R> {
                 seen.range_m = R::from_milli(i32::from(slot.range_mm.min(5000)));
             }
             let range = seen.range_m;
-            match slot.age(now) {
-                Some(age) if age <= self.cfg.sonar_max_age => {
-                    *out = Some(range);
-                    any_fresh = true;
-                }
-                Some(age)
-                    if age <= self.cfg.sonar_hold
-                        && (pose.th_rad - seen.th_rad).wrap_angle().abs() <= turned =>
-                {
-                    *out = Some((range - (self.driven_m - seen.driven_m)).max(R::ZERO));
-                }
-                _ => {}
+            if slot.at >= fresh_from {
+                *out = Some(range);
+                any_fresh = true;
+            } else if slot.at >= held_from
+                && (pose.th_rad - seen.th_rad).wrap_angle().abs() <= turned
+            {
+                *out = Some((range - (self.driven_m - seen.driven_m)).max(R::ZERO));
             }
         }
         if self.stopped {

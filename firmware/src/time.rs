@@ -39,6 +39,15 @@ impl Instant {
             ms: self.ms.saturating_sub(earlier.ms),
         }
     }
+
+    /// Return the instant `d` before `self`, or the epoch if that is earlier. A time `t`
+    /// is at most `d` before `self` (`self.saturating_since(t) <= d`) exactly when
+    /// `t >= self.saturating_sub(d)`.
+    pub const fn saturating_sub(self, d: Duration) -> Instant {
+        Instant {
+            ms: self.ms.saturating_sub(d.ms),
+        }
+    }
 }
 
 impl Duration {
@@ -114,5 +123,21 @@ mod test {
             Instant::from_millis(u64::MAX) + Duration::from_secs(1),
             Instant::from_millis(u64::MAX)
         );
+    }
+
+    #[test]
+    fn at_most_d_before_is_at_or_after_the_saturating_sub() {
+        let ms = [0, 1, 99, 100, 101, 250, 1000, u64::MAX - 1, u64::MAX];
+        for now in ms.map(Instant::from_millis) {
+            for d in ms.map(Duration::from_millis) {
+                for t in ms.map(Instant::from_millis) {
+                    assert_eq!(
+                        now.saturating_since(t) <= d,
+                        t >= now.saturating_sub(d),
+                        "{now} {d} {t}"
+                    );
+                }
+            }
+        }
     }
 }
