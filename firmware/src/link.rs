@@ -276,6 +276,9 @@ pub struct RobotState {
     pub moving: bool,
     /// The 16 sonar discs.
     pub sonar: [SonarSlot; 16],
+    /// The discs with a reading since [`Link::take_sonar_updated`] last took these bits
+    /// (bit `n`: disc `n`).
+    pub sonar_updated: u16,
 }
 
 impl RobotState {
@@ -298,6 +301,7 @@ impl RobotState {
             flags: Flags(0),
             moving: false,
             sonar: [SonarSlot::default(); 16],
+            sonar_updated: 0,
         }
     }
 
@@ -419,6 +423,13 @@ impl Link {
     /// Return what the link knows about the robot.
     pub const fn robot(&self) -> &RobotState {
         &self.robot
+    }
+
+    /// Return the discs with a reading since the last call (bit `n`: disc `n`), and clear
+    /// those bits: a reader that polls [`RobotState::sonar`] learns which slots to look at
+    /// afresh, without comparing every slot with a copy of its own.
+    pub fn take_sonar_updated(&mut self) -> u16 {
+        core::mem::take(&mut self.robot.sonar_updated)
     }
 
     /// Return the counters.
@@ -800,7 +811,8 @@ impl Link {
                     *slot = SonarSlot {
                         range_mm: s.range_mm,
                         at: Some(now),
-                    }
+                    };
+                    r.sonar_updated |= 1 << (s.number & 15);
                 }
                 None => self.stats.bad_sonar_numbers = self.stats.bad_sonar_numbers.wrapping_add(1),
             }
@@ -1390,6 +1402,20 @@ mod test {
         assert!(age <= Duration::from_millis(100), "{age}");
         assert_eq!(r.sonar[3].fresh(ms(2500), Duration::from_millis(300)), None);
         assert_eq!(r.sonar[4].at, None);
+    }
+
+    #[test]
+    fn each_sonar_update_is_told_once() {
+        let (mut link, mut srv, _) = connected(2000);
+        // The fake controller reports disc 3 in every SIP.
+        assert_eq!(link.take_sonar_updated(), 1 << 3);
+        assert_eq!(link.take_sonar_updated(), 0);
+        run(&mut link, &mut srv, 2000, 2200);
+        assert_eq!(link.take_sonar_updated(), 1 << 3);
+        // A new connection starts with no readings, and no updates to tell.
+        link.connect(ms(2200));
+        assert_eq!(link.take_sonar_updated(), 0);
+        assert_eq!(link.robot().sonar[3].at, None);
     }
 
     #[test]

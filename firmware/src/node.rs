@@ -206,12 +206,11 @@ pub struct Node<R: Real> {
     started: bool,
 }
 
-/// A disc's latest reading as the control tick last saw it: when it arrived, the
-/// distance driven and the heading then, and its range (converted once per reading, not
-/// at every tick: on the M0 the conversion is a software division).
+/// A disc's latest reading as the control tick first saw it: the distance driven and
+/// the heading then, and its range (converted once per reading, not at every tick: on
+/// the M0 the conversion is a software division).
 #[derive(Debug, Clone, Copy)]
 struct SonarSeen<R> {
-    at: Option<Instant>,
     driven_m: R,
     th_rad: R,
     range_mm: u16,
@@ -220,7 +219,6 @@ struct SonarSeen<R> {
 
 impl<R: Real> SonarSeen<R> {
     const NONE: Self = SonarSeen {
-        at: None,
         driven_m: R::ZERO,
         th_rad: R::ZERO,
         range_mm: 0,
@@ -690,6 +688,7 @@ impl<R: Real> Node<R> {
         // just because a packet was lost.
         let mut ranges: [Option<R>; 16] = [None; 16];
         let mut any_fresh = false;
+        let mut updated = self.link.take_sonar_updated();
         let r = self.link.robot();
         let turned = R::from_milli(260);
         // Fresh: arrived at most `sonar_max_age` ago; held: at most `sonar_hold` ago (a
@@ -698,14 +697,15 @@ impl<R: Real> Node<R> {
         let held_from = Some(now.saturating_sub(self.cfg.sonar_hold));
         let slots = r.sonar.iter().zip(ranges.iter_mut());
         for ((slot, out), seen) in slots.zip(self.sonar_seen.iter_mut()) {
-            if slot.at != seen.at {
-                (seen.at, seen.driven_m, seen.th_rad) = (slot.at, self.driven_m, pose.th_rad);
+            // A reading since the last tick (the latest, if more than one came).
+            if updated & 1 != 0 {
+                (seen.driven_m, seen.th_rad) = (self.driven_m, pose.th_rad);
+                if slot.range_mm != seen.range_mm {
+                    seen.range_mm = slot.range_mm;
+                    seen.range_m = R::from_milli(i32::from(slot.range_mm.min(5000)));
+                }
             }
-            // (Keyed on the range itself: two readings can arrive at one instant.)
-            if slot.range_mm != seen.range_mm {
-                seen.range_mm = slot.range_mm;
-                seen.range_m = R::from_milli(i32::from(slot.range_mm.min(5000)));
-            }
+            updated >>= 1;
             let range = seen.range_m;
             if slot.at >= fresh_from {
                 *out = Some(range);
