@@ -518,10 +518,11 @@ impl Link {
             while let Some(frame) = self.rx.poll() {
                 // The frame borrows the receiver; copy what is needed out of it first.
                 let mut copy = [0u8; crate::wire::MAX_PACKET_LEN];
-                for (d, s) in copy.iter_mut().zip(frame.as_bytes()) {
-                    *d = *s;
+                let len = frame.as_bytes().len().min(copy.len());
+                // (One copy of `len` bytes, not a loop byte by byte.)
+                if let (Some(d), Some(s)) = (copy.get_mut(..len), frame.as_bytes().get(..len)) {
+                    d.copy_from_slice(s);
                 }
-                let len = frame.as_bytes().len();
                 let id = copy[3];
                 // A frame from the receiver holds header, id and checksum (len >= 6).
                 let data = copy.get(4..len.saturating_sub(2)).unwrap_or_default();
