@@ -320,14 +320,16 @@ fn in_cone(o: V2, axis: V2, c: V2, r: f64) -> Option<f64> {
     if along < -r - 1e-9 {
         return None;
     }
-    let d2 = vx * vx + vy * vy;
-    let reach = SONAR_REACH_M + r + 1e-6;
-    if d2 > reach * reach {
+    // Then the sides (what turns most neighbours in front away), then the reach.
+    let lateral = vx * axis.y - vy * axis.x;
+    // (1 nm for rounding, at these metre scales; a NaN is outside.)
+    let inside = lateral.abs() <= along * SONAR_HALF_CONE_TAN + r * SONAR_HALF_CONE_SEC + 1e-9;
+    if !inside {
         return None;
     }
-    let lateral = vx * axis.y - vy * axis.x;
-    // (1 nm for rounding, at these metre scales.)
-    (lateral.abs() <= along * SONAR_HALF_CONE_TAN + r * SONAR_HALF_CONE_SEC + 1e-9).then_some(d2)
+    let d2 = vx * vx + vy * vy;
+    let reach = SONAR_REACH_M + r + 1e-6;
+    (d2 <= reach * reach).then_some(d2)
 }
 
 /// A shape in a sonar cone: a robot's footprint or an obstacle, by index.
