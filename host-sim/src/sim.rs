@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::arcos::{OdometryNoise, SimPioneer};
 use crate::scenario::{Obstacle, Scenario};
-use crate::world::{Grid, Shape, StaticGrid, V2, clearance, footprint};
+use crate::world::{Grid, Shape, StaticGrid, V2, circle_clearance, clearance, footprint};
 
 /// The simulation step.
 pub const STEP_MS: u64 = 10;
@@ -296,6 +296,9 @@ pub struct Sim {
     next_shapes: Vec<Shape>,
     next_bounds: Vec<(V2, f64)>,
     ticked: Vec<usize>,
+    /// Every robot's footprint is a disc (P3-DX), which is its own bounding circle: the
+    /// clearance of two is worked out from their bounds.
+    all_discs: bool,
 }
 
 /// The sonar's cone: 30° wide (its half-angle, and that angle's tan and 1 / cos: the
@@ -824,6 +827,7 @@ impl Sim {
             next_shapes: Vec::new(),
             next_bounds: Vec::new(),
             ticked: Vec::new(),
+            all_discs: false,
         })
         .map(|mut sim: Sim| {
             sim.due = vec![Instant::ZERO; sim.robots.len()];
@@ -832,6 +836,8 @@ impl Sim {
                 .map(|i| sim.shape_of(i, sim.robots[i].pose))
                 .collect();
             sim.bounds = sim.shapes.iter().map(Shape::bound).collect();
+            // (A model's footprint is a disc at every pose, or never.)
+            sim.all_discs = sim.shapes.iter().all(|s| matches!(s, Shape::Circle { .. }));
             sim.next_shapes = sim.shapes.clone();
             sim.next_bounds = sim.bounds.clone();
             sim
@@ -1287,12 +1293,17 @@ impl Sim {
         // (neither may overlap). The smallest clearance and the blocked robots do not
         // depend on the order the pairs come in.
         let mut min_robot_m = self.min_robot_clearance_m;
+        let all_discs = self.all_discs;
         for &(i, j) in &self.neighbours.contact_pairs {
             let (i, j) = (i as usize, j as usize);
             let (now_i, now_j) = (bounds[i], bounds[j]);
             if !apart(now_i, now_j, min_robot_m) {
                 // (A comparison, as `min` but cheaper: a NaN is no new minimum.)
-                let d = clearance(&shapes[i], &shapes[j]);
+                let d = if all_discs {
+                    circle_clearance(now_i, now_j)
+                } else {
+                    clearance(&shapes[i], &shapes[j])
+                };
                 if d < min_robot_m {
                     min_robot_m = d;
                 }
@@ -1312,8 +1323,12 @@ impl Sim {
                 {
                     continue;
                 }
-                let shape = &next_shapes[a];
-                let d = clearance(shape, &shapes[b]).min(clearance(shape, &next_shapes[b]));
+                let d = if all_discs {
+                    circle_clearance(next_a, now_b).min(circle_clearance(next_a, next_b))
+                } else {
+                    let shape = &next_shapes[a];
+                    clearance(shape, &shapes[b]).min(clearance(shape, &next_shapes[b]))
+                };
                 if d <= 0.0 && !props[a].blocked {
                     props[a].blocked = true;
                     hits.push(a);

@@ -300,13 +300,19 @@ fn segment_segment(a: V2, b: V2, c: V2, d: V2) -> f64 {
 pub fn clearance(s: &Shape, t: &Shape) -> f64 {
     match (s, t) {
         (Shape::Circle { c: a, r: ra }, Shape::Circle { c: b, r: rb }) => {
-            // √(dx² + dy²), not `hypot`: no overflow can happen at metres, and the
-            // square root is one instruction where `hypot` is a libm call.
-            let d = a.sub(*b);
-            d.dot(d).sqrt() - ra - rb
+            circle_clearance((*a, *ra), (*b, *rb))
         }
         _ => clearance_with_polygon(s, t),
     }
+}
+
+/// [`clearance`] of the discs `(centre, radius)` `a` and `b`.
+#[inline]
+pub fn circle_clearance((a, ra): (V2, f64), (b, rb): (V2, f64)) -> f64 {
+    // √(dx² + dy²), not `hypot`: no overflow can happen at metres, and the square root is
+    // one instruction where `hypot` is a libm call.
+    let d = a.sub(b);
+    d.dot(d).sqrt() - ra - rb
 }
 
 /// [`clearance`] where at least one shape is a polygon.
