@@ -223,7 +223,7 @@ impl SimRobot {
 
 /// Where a robot's wheels would take it this step (its footprint there and that
 /// footprint's bounding circle are in `Sim::next_shapes` and `Sim::next_bounds`).
-#[derive(Debug)]
+#[derive(Debug, Default)]
 struct Proposal {
     pose: (f64, f64, f64),
     /// The wheels' motion, m/s and rad/s.
@@ -1208,15 +1208,18 @@ impl Sim {
     #[inline(never)]
     fn physics(&mut self, now: Instant, dt: f64, t_s: f64) {
         let n = self.robots.len();
+        // (Every entry is written below: kept at the fleet's length from step to step,
+        // written in place, not pushed.)
         let mut proposals = std::mem::take(&mut self.proposals);
-        proposals.clear();
+        proposals.resize_with(n, Proposal::default);
         let mut swept_m = std::mem::take(&mut self.swept);
-        swept_m.clear();
+        swept_m.resize(n, 0.0);
         let slip = self.scenario.noise.skid_slip;
         let nexts = self.next_shapes.iter_mut().zip(self.next_bounds.iter_mut());
         let nows = self.shapes.iter().zip(&self.bounds);
-        for ((r, (shape_now, &now_bound)), (next_shape, next_bound)) in
-            self.robots.iter_mut().zip(nows).zip(nexts)
+        let outs = proposals.iter_mut().zip(swept_m.iter_mut());
+        for (((r, (shape_now, &now_bound)), (next_shape, next_bound)), (proposal, swept_out)) in
+            self.robots.iter_mut().zip(nows).zip(nexts).zip(outs)
         {
             let (v, w_wheels) = r.pioneer.step(now, dt);
             // A skid-steered P3-AT turns less than its wheels say.
@@ -1247,15 +1250,14 @@ impl Sim {
             let swept = (dx * dx + dy * dy).sqrt() + (bound.1 - now_bound.1).abs() + 1e-7;
             *next_shape = shape;
             *next_bound = bound;
-            swept_m.push(swept);
-            proposals.push(Proposal {
+            *swept_out = swept;
+            *proposal = Proposal {
                 pose: next,
                 v,
                 w_wheels,
                 blocked: false,
-            });
+            };
         }
-        debug_assert_eq!(proposals.len(), n);
         let mut near = std::mem::take(&mut self.scratch);
         let mut hits = std::mem::take(&mut self.scratch_robots);
         hits.clear();
@@ -1407,7 +1409,6 @@ impl Sim {
             }
         }
         self.releasing = releasing;
-        proposals.clear();
         self.proposals = proposals;
         self.swept = swept_m;
     }
