@@ -296,8 +296,8 @@ pub struct Sim {
     next_shapes: Vec<Shape>,
     next_bounds: Vec<(V2, f64)>,
     ticked: Vec<usize>,
-    /// Every robot's footprint is a disc (P3-DX), which is its own bounding circle: the
-    /// clearance of two is worked out from their bounds.
+    /// Every robot's footprint is a disc (P3-DX), which is its own bounding circle: a
+    /// move is the disc moved, and the clearance of two is worked out from their bounds.
     all_discs: bool,
 }
 
@@ -1215,6 +1215,7 @@ impl Sim {
         let mut swept_m = std::mem::take(&mut self.swept);
         swept_m.resize(n, 0.0);
         let slip = self.scenario.noise.skid_slip;
+        let all_discs = self.all_discs;
         let nexts = self.next_shapes.iter_mut().zip(self.next_bounds.iter_mut());
         let nows = self.shapes.iter().zip(&self.bounds);
         let outs = proposals.iter_mut().zip(swept_m.iter_mut());
@@ -1240,12 +1241,24 @@ impl Sim {
                     crate::arcos::wrap(th + w * dt),
                 )
             };
-            let shape = if next == (x, y, th) {
-                shape_now.clone()
+            let (shape, bound) = if all_discs {
+                // The same disc, moved (what `footprint` makes of a disc model).
+                let bound = (V2::new(next.0, next.1), now_bound.1);
+                let shape = Shape::Circle {
+                    c: bound.0,
+                    r: bound.1,
+                };
+                debug_assert_eq!(shape, footprint(r.model, next.0, next.1, next.2));
+                (shape, bound)
             } else {
-                footprint(r.model, next.0, next.1, next.2)
+                let shape = if next == (x, y, th) {
+                    shape_now.clone()
+                } else {
+                    footprint(r.model, next.0, next.1, next.2)
+                };
+                let bound = shape.bound();
+                (shape, bound)
             };
-            let bound = shape.bound();
             let (dx, dy) = (bound.0.x - now_bound.0.x, bound.0.y - now_bound.0.y);
             let swept = (dx * dx + dy * dy).sqrt() + (bound.1 - now_bound.1).abs() + 1e-7;
             *next_shape = shape;
@@ -1295,7 +1308,6 @@ impl Sim {
         // (neither may overlap). The smallest clearance and the blocked robots do not
         // depend on the order the pairs come in.
         let mut min_robot_m = self.min_robot_clearance_m;
-        let all_discs = self.all_discs;
         for &(i, j) in &self.neighbours.contact_pairs {
             let (i, j) = (i as usize, j as usize);
             let (now_i, now_j) = (bounds[i], bounds[j]);
