@@ -115,6 +115,9 @@ pub struct SimPioneer {
     pub sonar_count: usize,
     fire_index: usize,
     pending_sonar: Vec<SonarReading>,
+    /// Bit `n % 32` set: a reading of disc `n` may be in `pending_sonar` (clear: surely
+    /// none is).
+    pending_discs: u32,
     /// Bytes that did not form a valid packet.
     pub bad_frames: u32,
     /// Watchdog trips.
@@ -162,6 +165,7 @@ impl SimPioneer {
             next_fire: Instant::ZERO,
             fire_index: 0,
             pending_sonar: Vec::new(),
+            pending_discs: 0,
             bad_frames: 0,
             watchdog_trips: 0,
         };
@@ -193,6 +197,7 @@ impl SimPioneer {
         self.wheels = None;
         self.e_stop = false;
         self.pending_sonar.clear();
+        self.pending_discs = 0;
     }
 
     /// Return the connection state.
@@ -597,8 +602,12 @@ impl SimPioneer {
     /// Record the range a disc measured (mm).
     pub fn record_sonar(&mut self, disc: u8, range_mm: u16) {
         // A second reading of the same disc in one SIP replaces the first (ARIA ignores
-        // the first of two anyway).
-        self.pending_sonar.retain(|r| r.number != disc);
+        // the first of two anyway). (Looked for only if there may be one.)
+        let bit = 1u32 << (disc % 32);
+        if self.pending_discs & bit != 0 {
+            self.pending_sonar.retain(|r| r.number != disc);
+        }
+        self.pending_discs |= bit;
         self.pending_sonar.push(SonarReading {
             number: disc,
             range_mm,
@@ -636,6 +645,7 @@ impl SimPioneer {
         for r in self.pending_sonar.drain(..) {
             let _ = sonar.push(r);
         }
+        self.pending_discs = 0;
         let mut flags = 0u16;
         if self.motors {
             flags |= Flags::MOTORS;
