@@ -775,6 +775,47 @@ pub fn wrap(a: f64) -> f64 {
 mod test {
     use super::*;
 
+    /// A disc read twice before a SIP goes out is in that SIP once, with the later range
+    /// (after the readings between), and the next SIP starts afresh.
+    #[test]
+    fn a_disc_read_twice_is_in_the_sip_once_with_its_later_range() {
+        use firmware::wire::{Command, Receiver, ServerPacket};
+        let mut p = SimPioneer::new(&firmware::model::P3DX_SH, "t", OdometryNoise::default(), 1);
+        let mut buf = [0u8; 64];
+        for cmd in [
+            Command::SYNC0,
+            Command::SYNC1,
+            Command::SYNC2,
+            Command::Open(Some(1)),
+        ] {
+            let n = cmd.emit(&mut buf).unwrap();
+            p.receive(Instant::ZERO, &buf[..n]);
+        }
+        let sips = |p: &mut SimPioneer, at_ms: u64| {
+            p.take_output();
+            p.poll_sip(Instant::from_millis(at_ms));
+            let mut rx = Receiver::new();
+            rx.feed(&p.take_output());
+            let frame = rx.poll().expect("a SIP");
+            match ServerPacket::parse(&frame) {
+                Ok(ServerPacket::Sip(sip)) => sip
+                    .sonar
+                    .iter()
+                    .map(|r| (r.number, r.range_mm))
+                    .collect::<Vec<_>>(),
+                other => panic!("{other:?}"),
+            }
+        };
+        sips(&mut p, 0);
+        p.record_sonar(3, 1000);
+        p.record_sonar(4, 2000);
+        p.record_sonar(3, 1500);
+        assert_eq!(sips(&mut p, 100), [(4, 2000), (3, 1500)]);
+        p.record_sonar(3, 700);
+        p.record_sonar(35, 900);
+        assert_eq!(sips(&mut p, 200), [(3, 700), (35, 900)]);
+    }
+
     #[test]
     fn round_i64_is_round_as_i64() {
         let mut xs = vec![
