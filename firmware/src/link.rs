@@ -516,7 +516,22 @@ impl Link {
             let n = self.rx.feed(bytes);
             bytes = bytes.get(n..).unwrap_or_default();
             while let Some(frame) = self.rx.poll() {
-                // The frame borrows the receiver; copy what is needed out of it first.
+                // A SIP, ten a second, is decoded straight from the receiver into a value
+                // of its own.
+                let bytes = frame.as_bytes();
+                let id = bytes.get(3).copied().unwrap_or_default();
+                if id == packet_id::SIP_STOPPED || id == packet_id::SIP_MOVING {
+                    let data = bytes
+                        .get(4..bytes.len().saturating_sub(2))
+                        .unwrap_or_default();
+                    match Sip::parse_data(id, data) {
+                        Ok(sip) => self.on_packet(now, ServerPacket::Sip(sip)),
+                        Err(_) => self.on_malformed(now, id),
+                    }
+                    continue;
+                }
+                // Any other packet borrows its bytes, and the frame borrows the receiver:
+                // copy them out of it first.
                 let mut copy = [0u8; crate::wire::MAX_PACKET_LEN];
                 let len = frame.as_bytes().len().min(copy.len());
                 // (One copy of `len` bytes, not a loop byte by byte.)
@@ -528,18 +543,21 @@ impl Link {
                 let data = copy.get(4..len.saturating_sub(2)).unwrap_or_default();
                 match ServerPacket::parse_parts(id, data) {
                     Ok(packet) => self.on_packet(now, packet),
-                    Err(_) => {
-                        self.stats.malformed = self.stats.malformed.wrapping_add(1);
-                        // A SIP-like packet we could not decode still tells the handshake
-                        // that the server is open.
-                        if packet_id::is_sip_like(id) {
-                            self.on_packet(now, ServerPacket::Raw { id, data: &[] });
-                        }
-                    }
+                    Err(_) => self.on_malformed(now, id),
                 }
             }
         }
         self.advance(now);
+    }
+
+    /// A packet with id `id` that did not decode.
+    fn on_malformed(&mut self, now: Instant, id: u8) {
+        self.stats.malformed = self.stats.malformed.wrapping_add(1);
+        // A SIP-like packet we could not decode still tells the handshake that the server
+        // is open.
+        if packet_id::is_sip_like(id) {
+            self.on_packet(now, ServerPacket::Raw { id, data: &[] });
+        }
     }
 
     /// Write the bytes to send now into `out`; return how many. Call it at least at
@@ -1403,6 +1421,27 @@ mod test {
         assert!(age <= Duration::from_millis(100), "{age}");
         assert_eq!(r.sonar[3].fresh(ms(2500), Duration::from_millis(300)), None);
         assert_eq!(r.sonar[4].at, None);
+    }
+
+    #[test]
+    fn a_sip_too_short_to_decode_is_counted_and_moves_nothing() {
+        let (mut link, mut srv, x_mm) = connected(2000);
+        let (sips, malformed, state) = (link.stats().sips, link.stats().malformed, link.state());
+        assert!(matches!(state, State::Ready { .. }), "{state:?}");
+        // A SIP id with three data bytes and a good checksum.
+        let mut buf = [0u8; 16];
+        let mut w = crate::wire::PacketWriter::new(&mut buf, packet_id::SIP_MOVING);
+        w.put_slice(&[1, 2, 3]);
+        let n = w.finish().unwrap();
+        link.receive(ms(2000), &buf[..n]);
+        assert_eq!(link.stats().malformed, malformed + 1);
+        assert_eq!(link.stats().sips, sips);
+        assert_eq!(link.robot().pose.x_mm, x_mm);
+        assert_eq!(link.state(), state);
+        // The SIPs after it are taken as before.
+        run(&mut link, &mut srv, 2000, 2300);
+        assert!(link.stats().sips > sips);
+        assert!(link.robot().pose.x_mm > x_mm);
     }
 
     #[test]
