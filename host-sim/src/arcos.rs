@@ -681,7 +681,12 @@ impl SimPioneer {
                 round_as(self.rot_vel.to_degrees() * 10.0, i16::MIN, i16::MAX),
             ),
         };
-        self.emit(ServerPacket::Sip(sip));
+        // (Emitted as it is, not moved into a `ServerPacket` first: a SIP is the size
+        // of its 32 sonar slots.)
+        let mut buf = [0u8; 256];
+        if let Ok(n) = sip.emit(&mut buf) {
+            self.out.extend_from_slice(&buf[..n]);
+        }
     }
 }
 
