@@ -921,12 +921,17 @@ impl Sim {
         // only a control tick starts avoiding.
         let mut ticked = std::mem::take(&mut self.ticked);
         ticked.clear();
-        // 1. Firmware → Pioneer, firmware → radio.
-        for i in 0..self.robots.len() {
-            // A node is polled only when its own deadline says so (or it was just fed).
-            if now < self.due[i] {
-                continue;
-            }
+        // 1. Firmware → Pioneer, firmware → radio. A node is polled only when its own
+        // deadline says so (or it was just fed): the next such one is looked for in a
+        // tight loop over the deadlines alone.
+        let mut next = 0;
+        while let Some(k) = self
+            .due
+            .get(next..)
+            .and_then(|d| d.iter().position(|&t| now >= t))
+        {
+            let i = next + k;
+            next = i + 1;
             let n = self.robots[i].brain.poll_aria(now, &mut buf);
             if n > 0 {
                 let bytes = self.serial(&buf[..n]);
