@@ -277,8 +277,8 @@ pub struct Sim {
     scratch: Vec<usize>,
     scratch_robots: Vec<usize>,
     /// Reused: the shapes in a sonar cone, each with the nearest its bounding circle comes
-    /// to the sensor, m, and which it is ([`InCone`]).
-    in_cone: Vec<(f64, InCone)>,
+    /// to the sensor, m, and which it is.
+    cone_shapes: Vec<(f64, InCone)>,
     releasing: Vec<usize>,
     serial_out: Vec<u8>,
     proposals: Vec<Proposal>,
@@ -817,7 +817,7 @@ impl Sim {
             bounds: Vec::new(),
             scratch: Vec::new(),
             scratch_robots: Vec::new(),
-            in_cone: Vec::new(),
+            cone_shapes: Vec::new(),
             releasing: Vec::new(),
             serial_out: Vec::new(),
             proposals: Vec::new(),
@@ -1479,7 +1479,7 @@ impl Sim {
             obstacle_bounds,
             obstacle_grid,
             scratch: near,
-            in_cone: cands,
+            cone_shapes: cands,
             ..
         } = self;
         let r = &mut robots[i];
@@ -1669,7 +1669,7 @@ mod test {
                 }
             }
         }
-        // Most discs have something within reach in a 6 m room.
+        // Most discs have something within reach, in these rooms and in the crowd.
         assert!(echoes > fired / 2, "{echoes} echoes of {fired}");
     }
 
