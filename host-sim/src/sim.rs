@@ -15,7 +15,9 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::arcos::{OdometryNoise, SimPioneer};
 use crate::scenario::{Obstacle, Scenario};
-use crate::world::{Grid, Shape, StaticGrid, V2, circle_clearance, clearance, footprint};
+use crate::world::{
+    Grid, Shape, StaticGrid, V2, circle_clearance, circle_rays, clearance, footprint,
+};
 
 /// The simulation step.
 pub const STEP_MS: u64 = 10;
@@ -1480,6 +1482,7 @@ impl Sim {
             obstacle_grid,
             scratch: near,
             cone_shapes: cands,
+            all_discs,
             ..
         } = self;
         let r = &mut robots[i];
@@ -1557,6 +1560,16 @@ impl Sim {
                     continue;
                 }
                 let sh = match which {
+                    // A disc robot is its bound (without specular misses, which ask the
+                    // shape for its incidence).
+                    InCone::Robot(j) if *all_discs && specular_deg <= 0.0 => {
+                        circle_rays(bounds[j as usize], o, &rays, |_, t| {
+                            if t < best {
+                                best = t;
+                            }
+                        });
+                        continue;
+                    }
                     InCone::Robot(j) => &shapes[j as usize],
                     InCone::Obstacle(k) => &obstacles[k as usize],
                 };

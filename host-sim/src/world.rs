@@ -181,24 +181,7 @@ impl Shape {
     /// that hits: the same numbers, with what does not depend on the ray worked out once.
     pub fn rays(&self, o: V2, ds: &[V2], mut hit: impl FnMut(usize, f64)) {
         match self {
-            Shape::Circle { c, r } => {
-                let oc = o.sub(*c);
-                let cc = oc.dot(oc) - r * r;
-                for (k, d) in ds.iter().enumerate() {
-                    let b = oc.dot(*d);
-                    let disc = b * b - cc;
-                    if disc < 0.0 {
-                        continue;
-                    }
-                    let s = disc.sqrt();
-                    let (t1, t2) = (-b - s, -b + s);
-                    if t1 >= 0.0 {
-                        hit(k, t1);
-                    } else if t2 >= 0.0 {
-                        hit(k, 0.0);
-                    }
-                }
-            }
+            Shape::Circle { c, r } => circle_rays((*c, *r), o, ds, hit),
             // (Out of line: the sonar's loop over robots, all discs, stays small.)
             Shape::Poly(_) => self.poly_rays(o, ds, &mut hit),
         }
@@ -303,6 +286,27 @@ pub fn clearance(s: &Shape, t: &Shape) -> f64 {
             circle_clearance((*a, *ra), (*b, *rb))
         }
         _ => clearance_with_polygon(s, t),
+    }
+}
+
+/// [`Shape::rays`] for the disc `(centre, radius)` `(c, r)`.
+#[inline]
+pub fn circle_rays((c, r): (V2, f64), o: V2, ds: &[V2], mut hit: impl FnMut(usize, f64)) {
+    let oc = o.sub(c);
+    let cc = oc.dot(oc) - r * r;
+    for (k, d) in ds.iter().enumerate() {
+        let b = oc.dot(*d);
+        let disc = b * b - cc;
+        if disc < 0.0 {
+            continue;
+        }
+        let s = disc.sqrt();
+        let (t1, t2) = (-b - s, -b + s);
+        if t1 >= 0.0 {
+            hit(k, t1);
+        } else if t2 >= 0.0 {
+            hit(k, 0.0);
+        }
     }
 }
 
