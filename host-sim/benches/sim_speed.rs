@@ -13,6 +13,11 @@ use host_sim::report::Report;
 use host_sim::scenario::{Scenario, circle_swap};
 use host_sim::sim::{STEP_MS, Sim};
 
+/// jemalloc, built to ask for transparent huge pages (see host-sim/Cargo.toml).
+#[cfg(target_os = "linux")]
+#[global_allocator]
+static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 /// Runs of each case: the best is reported (this machine's wall clock varies by tens of
 /// percent from run to run; the best run is the one least disturbed). `SIM_SPEED_RUNS`
 /// overrides it (1 for counting instructions under callgrind).

@@ -6,6 +6,11 @@ use std::process::ExitCode;
 use std::time::Instant as WallClock;
 
 use clap::{Parser, Subcommand};
+
+/// jemalloc, built to ask for transparent huge pages (see host-sim/Cargo.toml).
+#[cfg(target_os = "linux")]
+#[global_allocator]
+static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 use host_sim::aria::{self, Direction};
 use host_sim::report::{self, Report};
 use host_sim::scenario::{self, Scenario};
