@@ -74,7 +74,8 @@ impl Report {
         let robots: Vec<RobotReport> = sim
             .robots
             .iter()
-            .map(|r| {
+            .enumerate()
+            .map(|(i, r)| {
                 let p = r.judged_point();
                 let err = r.goal_error_m();
                 RobotReport {
@@ -82,8 +83,7 @@ impl Report {
                     model: r.model.subtype.to_string(),
                     reached: err <= GOAL_TOL_M,
                     goal: r.goal,
-                    agreed_goal: r
-                        .brain
+                    agreed_goal: sim.brains[i]
                         .goal()
                         .map(|g| [f64::from(g.x_mm) / 1000.0, f64::from(g.y_mm) / 1000.0]),
                     final_pos: p,

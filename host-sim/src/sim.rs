@@ -107,6 +107,66 @@ impl<R: Real> Brain for Node<R> {
     }
 }
 
+/// The robots' firmware, by robot index: [`Index`](std::ops::Index) gives robot `i`'s
+/// brain.
+///
+/// The fleet's nodes, all of one number type, sit side by side in one vector. Allocated one
+/// by one they would come at the allocator's size-class stride (jemalloc's 6 KiB class:
+/// 96 cache lines), where the same field of every node falls in one set of the L2 cache
+/// out of 32; side by side at their own size they spread over all of them. A robot can
+/// be handed another brain ([`Sim::replace_brain`]: an external client, a test's), which
+/// then answers for it.
+pub struct Brains {
+    fleet: Fleet,
+    replaced: Vec<Option<Box<dyn Brain>>>,
+}
+
+/// The fleet's own nodes.
+enum Fleet {
+    Fx(Vec<Node<Fx>>),
+    F32(Vec<Node<f32>>),
+}
+
+impl Brains {
+    /// How many robots.
+    pub fn len(&self) -> usize {
+        self.replaced.len()
+    }
+
+    /// No robots.
+    pub fn is_empty(&self) -> bool {
+        self.replaced.is_empty()
+    }
+}
+
+impl std::ops::Index<usize> for Brains {
+    type Output = dyn Brain;
+
+    #[inline]
+    fn index(&self, i: usize) -> &(dyn Brain + 'static) {
+        if let Some(b) = &self.replaced[i] {
+            return b.as_ref();
+        }
+        match &self.fleet {
+            Fleet::Fx(v) => &v[i],
+            Fleet::F32(v) => &v[i],
+        }
+    }
+}
+
+impl std::ops::IndexMut<usize> for Brains {
+    #[inline]
+    fn index_mut(&mut self, i: usize) -> &mut (dyn Brain + 'static) {
+        if let Some(b) = &mut self.replaced[i] {
+            return b.as_mut();
+        }
+        match &mut self.fleet {
+            Fleet::Fx(v) => &mut v[i],
+            Fleet::F32(v) => &mut v[i],
+        }
+    }
+}
+
 /// One sample of one robot.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Sample {
@@ -162,8 +222,6 @@ pub struct SimRobot {
     pub reached_at: Option<f64>,
     /// Distance driven, m.
     pub path_m: f64,
-    /// The firmware.
-    pub brain: Box<dyn Brain>,
     /// Contacts this robot began.
     pub contacts: u32,
     /// In a contact: stalled against something, and not yet clear of it again.
@@ -243,6 +301,8 @@ pub struct Sim {
     pub seed: u64,
     /// Robots, in scenario order.
     pub robots: Vec<SimRobot>,
+    /// Their firmware, in the same order.
+    pub brains: Brains,
     obstacles: Vec<Shape>,
     obstacle_grid: StaticGrid,
     rng: ChaCha8Rng,
@@ -685,6 +745,12 @@ impl Sim {
         let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
         let c = &scenario.controller;
         let mut robots = Vec::new();
+        let n = scenario.robots.len();
+        let mut fleet = if c.fixed_point {
+            Fleet::Fx(Vec::with_capacity(n))
+        } else {
+            Fleet::F32(Vec::with_capacity(n))
+        };
         // Room for the first samples of each trace (a run's first 12.8 s, 8 kB a robot):
         // short runs then do not grow their traces (3 instructions per robot-tick in the
         // 10 s of the 1000-robot bench). Longer runs grow them as they go.
@@ -734,11 +800,10 @@ impl Sim {
             cfg.k_v_milli = (c.k_v * 1000.0) as u16;
             cfg.k_w_milli = (c.k_w * 1000.0) as u16;
             cfg.k_hand_milli = (c.k_hand * 1000.0) as u16;
-            let brain: Box<dyn Brain> = if c.fixed_point {
-                Box::new(Node::<Fx>::new(cfg))
-            } else {
-                Box::new(Node::<f32>::new(cfg))
-            };
+            match &mut fleet {
+                Fleet::Fx(v) => v.push(Node::new(cfg)),
+                Fleet::F32(v) => v.push(Node::new(cfg)),
+            }
             let noise = OdometryNoise {
                 random_frac: scenario.noise.odometry_frac,
                 drift_rad_per_m: scenario.noise.odometry_drift_rad_per_m,
@@ -750,7 +815,6 @@ impl Sim {
             robots.push(SimRobot {
                 id: r.id,
                 model,
-                brain,
                 pioneer,
                 pose: start,
                 start,
@@ -800,6 +864,10 @@ impl Sim {
             scenario,
             seed,
             robots,
+            brains: Brains {
+                fleet,
+                replaced: std::iter::repeat_with(|| None).take(n).collect(),
+            },
             obstacles,
             obstacle_grid,
             rng,
@@ -848,8 +916,8 @@ impl Sim {
 
     /// Put another brain in robot `i`'s place (an external client, or none).
     pub fn replace_brain(&mut self, i: usize, brain: Box<dyn Brain>) {
-        if let Some(r) = self.robots.get_mut(i) {
-            r.brain = brain;
+        if let Some(r) = self.brains.replaced.get_mut(i) {
+            *r = Some(brain);
             self.due[i] = Instant::ZERO;
         }
     }
@@ -886,9 +954,9 @@ impl Sim {
 
     /// Is every robot done (arrived, within tolerance)?
     pub fn all_arrived(&self) -> bool {
-        self.robots
-            .iter()
-            .all(|r| r.brain.phase() == Phase::Arrived && r.goal_error_m() <= GOAL_TOL_M)
+        self.robots.iter().enumerate().all(|(i, r)| {
+            self.brains[i].phase() == Phase::Arrived && r.goal_error_m() <= GOAL_TOL_M
+        })
     }
 
     /// Run to the end: all robots arrived or the time limit.
@@ -934,15 +1002,15 @@ impl Sim {
         {
             let i = next + k;
             next = i + 1;
-            let n = self.robots[i].brain.poll_aria(now, &mut buf);
+            let n = self.brains[i].poll_aria(now, &mut buf);
             if n > 0 {
                 let bytes = self.serial(&buf[..n]);
                 self.robots[i].pioneer.receive(now, &bytes);
             }
-            while let Some(n) = self.robots[i].brain.poll_radio(now, &mut buf) {
+            while let Some(n) = self.brains[i].poll_radio(now, &mut buf) {
                 self.broadcast(i, &buf[..n]);
             }
-            self.due[i] = self.robots[i].brain.poll_at();
+            self.due[i] = self.brains[i].poll_at();
         }
         // 2. Pioneer physics (and arrival), then sonar and SIPs → firmware for the robots
         // whose controllers have something to do.
@@ -969,7 +1037,7 @@ impl Sim {
                 let mut out = std::mem::take(&mut self.serial_out);
                 self.robots[i].pioneer.swap_output(&mut out);
                 let bytes = self.serial(&out);
-                self.robots[i].brain.handle_aria(now, &bytes);
+                self.brains[i].handle_aria(now, &bytes);
                 ticked.push(i);
                 drop(bytes);
                 self.serial_out = out;
@@ -978,11 +1046,11 @@ impl Sim {
         }
         self.busy = busy;
         // 3. Radio deliveries due now, in (time, send order).
-        let (robots, due, delivered) = (&mut self.robots, &mut self.due, &mut self.radio_delivered);
+        let (brains, due, delivered) = (&mut self.brains, &mut self.due, &mut self.radio_delivered);
         self.air.deliver(self.now_ms, |to, frame| {
             let to = to as usize;
             *delivered += 1;
-            robots[to].brain.handle_radio(now, frame);
+            brains[to].handle_radio(now, frame);
             due[to] = Instant::ZERO;
         });
         // 4. Book-keeping. A robot without a control tick this step is in the phase it was
@@ -990,7 +1058,7 @@ impl Sim {
         if self.first_avoidance.is_none()
             && ticked
                 .iter()
-                .any(|&i| self.robots[i].brain.phase() == Phase::Avoiding)
+                .any(|&i| self.brains[i].phase() == Phase::Avoiding)
         {
             let centres: Vec<(f64, f64)> =
                 self.robots.iter().map(|r| (r.pose.0, r.pose.1)).collect();
@@ -1004,8 +1072,9 @@ impl Sim {
             return;
         }
         // Samples every 100 ms, with the phases after this step's radio deliveries.
-        for r in &mut self.robots {
+        for (i, r) in self.robots.iter_mut().enumerate() {
             let (v, w) = r.pioneer.velocity();
+            let brain = &self.brains[i];
             r.trace.push(Sample {
                 t_s,
                 x_m: r.pose.0,
@@ -1013,8 +1082,8 @@ impl Sim {
                 th_rad: r.pose.2,
                 v_m_s: v,
                 w_rad_s: w,
-                phase: r.brain.phase(),
-                front: r.brain.front(),
+                phase: brain.phase(),
+                front: brain.front(),
             });
         }
     }

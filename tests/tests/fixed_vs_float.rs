@@ -43,7 +43,7 @@ fn fixed_point_agrees_with_float_on_recorded_inputs() {
         while sim.now_ms < 40_000 {
             sim.step();
             for (k, r) in sim.robots.iter().enumerate() {
-                let rec = r.brain.recorded_input();
+                let rec = sim.brains[k].recorded_input();
                 if rec.is_none() || rec == last[k] {
                     continue;
                 }

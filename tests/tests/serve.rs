@@ -174,7 +174,7 @@ fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
         let (aria, radio) = l.ports();
         ports_tx.send((aria[0], radio[0], mission)).unwrap();
         let stats = serve::run(&mut sim, l, &opts, |sim| {
-            let _ = goal_tx.send(sim.robots[1].brain.goal());
+            let _ = goal_tx.send(sim.brains[1].goal());
             stop_rx.try_recv().is_ok()
         });
         (stats.radio_in[0], stats.radio_out[0], stats.radio_bad[0])
