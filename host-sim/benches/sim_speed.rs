@@ -13,7 +13,7 @@ use host_sim::report::Report;
 use host_sim::scenario::{Scenario, circle_swap};
 use host_sim::sim::{STEP_MS, Sim};
 
-/// jemalloc, built to ask for transparent huge pages (see host-sim/Cargo.toml).
+/// jemalloc on Linux (see host-sim/Cargo.toml for why).
 #[cfg(target_os = "linux")]
 #[global_allocator]
 static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;

@@ -7,7 +7,7 @@ use std::time::Instant as WallClock;
 
 use clap::{Parser, Subcommand};
 
-/// jemalloc, built to ask for transparent huge pages (see host-sim/Cargo.toml).
+/// jemalloc on Linux (see host-sim/Cargo.toml for why).
 #[cfg(target_os = "linux")]
 #[global_allocator]
 static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;

@@ -178,8 +178,8 @@ fn opt_m(v: Option<f64>) -> String {
 /// The trace as CSV: one row per robot and sample.
 pub fn trace_csv(sim: &Sim) -> String {
     let mut s = String::from("t_s,id,x_m,y_m,th_rad,v_m_s,w_rad_s,phase,front\n");
-    for r in &sim.robots {
-        for p in &r.trace {
+    for (k, r) in sim.robots.iter().enumerate() {
+        for p in sim.traces.of(k) {
             let _ = writeln!(
                 s,
                 "{:.2},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:?},{:.3}",
@@ -198,8 +198,8 @@ const COLOURS: [&str; 8] = [
 /// seconds, like the paper's Figs. 9, 11 and 13.
 pub fn trajectory_svg(sim: &Sim, outline_every_s: f64) -> String {
     let mut pts: Vec<(f64, f64)> = Vec::new();
-    for r in &sim.robots {
-        pts.extend(r.trace.iter().map(|p| (p.x_m, p.y_m)));
+    for (k, r) in sim.robots.iter().enumerate() {
+        pts.extend(sim.traces.of(k).map(|p| (p.x_m, p.y_m)));
         pts.push((r.goal[0], r.goal[1]));
         pts.push((r.start.0, r.start.1));
     }
@@ -265,9 +265,9 @@ pub fn trajectory_svg(sim: &Sim, outline_every_s: f64) -> String {
     }
     for (k, r) in sim.robots.iter().enumerate() {
         let col = COLOURS[k % COLOURS.len()];
-        let path: Vec<String> = r
-            .trace
-            .iter()
+        let path: Vec<String> = sim
+            .traces
+            .of(k)
             .map(|p| format!("{:.1},{:.1}", tx(p.x_m), ty(p.y_m)))
             .collect();
         let _ = writeln!(
@@ -277,7 +277,7 @@ pub fn trajectory_svg(sim: &Sim, outline_every_s: f64) -> String {
         );
         // Outlines every few seconds.
         let mut next = 0.0;
-        for p in &r.trace {
+        for p in sim.traces.of(k) {
             if p.t_s + 1e-9 >= next {
                 next += outline_every_s;
                 let shape = crate::world::footprint(r.model, p.x_m, p.y_m, p.th_rad);
@@ -379,10 +379,8 @@ pub fn speeds_svg(sim: &Sim) -> String {
         ("ω (rad/s)", panel_h + 30.0, |p| p.w_rad_s),
     ];
     for (label, top, f) in panels {
-        let vals: Vec<f64> = sim
-            .robots
-            .iter()
-            .flat_map(|r| r.trace.iter().map(f))
+        let vals: Vec<f64> = (0..sim.robots.len())
+            .flat_map(|k| sim.traces.of(k).map(f))
             .collect();
         let vmax = vals.iter().fold(0.05f64, |a, v| a.max(v.abs())) * 1.1;
         let tx = |t: f64| 60.0 + t / t_end.max(1e-9) * (w - 80.0);
@@ -404,9 +402,9 @@ pub fn speeds_svg(sim: &Sim) -> String {
         );
         for (k, r) in sim.robots.iter().enumerate() {
             let col = COLOURS[k % COLOURS.len()];
-            let pts: Vec<String> = r
-                .trace
-                .iter()
+            let pts: Vec<String> = sim
+                .traces
+                .of(k)
                 .map(|p| format!("{:.1},{:.1}", tx(p.t_s), ty(f(p))))
                 .collect();
             let _ = writeln!(

@@ -112,10 +112,11 @@ impl<R: Real> Brain for Node<R> {
 ///
 /// The fleet's nodes, all of one number type, sit side by side in one vector. Allocated one
 /// by one they would come at the allocator's size-class stride (jemalloc's 6 KiB class:
-/// 96 cache lines), where the same field of every node falls in one set of the L2 cache
-/// out of 32; side by side at their own size they spread over all of them. A robot can
-/// be handed another brain ([`Sim::replace_brain`]: an external client, a test's), which
-/// then answers for it.
+/// 96 cache lines), where the same field of every node falls in one cache set out of 32
+/// (a simulated 2 MB cache missed 7.2 times per robot-tick, against 6.3 now); side by
+/// side at their own size (6000 B) they spread over all of them. A robot can be handed
+/// another brain ([`Sim::replace_brain`]: an external client, a test's), which then
+/// answers for it.
 pub struct Brains {
     fleet: Fleet,
     replaced: Vec<Option<Box<dyn Brain>>>,
@@ -164,6 +165,75 @@ impl std::ops::IndexMut<usize> for Brains {
             Fleet::Fx(v) => &mut v[i],
             Fleet::F32(v) => &mut v[i],
         }
+    }
+}
+
+/// Every robot's samples, time-major: row `k` holds each robot's `k`-th sample, in
+/// robot order ([`Traces::of`] gives one robot's).
+///
+/// The rows go into chunks of about 1 MiB that are never moved: a thousand traces grown
+/// one vector each would all double in the same step (at 12.8 s, 25.6 s, ...: megabytes
+/// copied and as many fresh pages faulted in at once, a tenth of a second each time),
+/// and each sample time would write a cache line in each of them. Here a sample time
+/// writes one run of memory, and a new chunk comes every few seconds.
+#[derive(Debug, Clone, Default)]
+pub struct Traces {
+    /// Robots per row.
+    robots: usize,
+    /// Rows per chunk.
+    rows_per_chunk: usize,
+    chunks: Vec<Vec<Sample>>,
+}
+
+impl Traces {
+    /// The chunks' size, in samples (of 64 bytes).
+    const CHUNK_SAMPLES: usize = 16 * 1024;
+
+    /// Empty, for `robots` robots; `rows` is how many sample times there will be at most
+    /// (a chunk holds no more).
+    fn new(robots: usize, rows: usize) -> Self {
+        let rows_per_chunk = (Self::CHUNK_SAMPLES / robots.max(1)).clamp(1, rows.max(1));
+        Self::with_rows_per_chunk(robots, rows_per_chunk)
+    }
+
+    fn with_rows_per_chunk(robots: usize, rows_per_chunk: usize) -> Self {
+        Traces {
+            robots,
+            rows_per_chunk,
+            chunks: Vec::new(),
+        }
+    }
+
+    /// Append the next sample: each row's, robot by robot in robot order.
+    fn push(&mut self, s: Sample) {
+        let per_chunk = self.rows_per_chunk * self.robots;
+        match self.chunks.last_mut() {
+            Some(c) if c.len() < per_chunk => c.push(s),
+            _ => {
+                let mut c = Vec::with_capacity(per_chunk);
+                c.push(s);
+                self.chunks.push(c);
+            }
+        }
+    }
+
+    /// How many sample times.
+    pub fn len(&self) -> usize {
+        let samples: usize = self.chunks.iter().map(Vec::len).sum();
+        samples / self.robots.max(1)
+    }
+
+    /// No samples yet.
+    pub fn is_empty(&self) -> bool {
+        self.chunks.is_empty()
+    }
+
+    /// Robot `i`'s samples, in time order.
+    pub fn of(&self, i: usize) -> impl Iterator<Item = &Sample> + Clone + '_ {
+        let n = self.robots;
+        self.chunks
+            .iter()
+            .flat_map(move |c| c.iter().skip(i).step_by(n.max(1)))
     }
 }
 
@@ -241,8 +311,6 @@ pub struct SimRobot {
     cones: ConeSectors,
     /// Start pose.
     pub start: (f64, f64, f64),
-    /// Samples.
-    pub trace: Vec<Sample>,
 }
 
 impl SimRobot {
@@ -303,6 +371,8 @@ pub struct Sim {
     pub robots: Vec<SimRobot>,
     /// Their firmware, in the same order.
     pub brains: Brains,
+    /// Their samples, every 100 ms.
+    pub traces: Traces,
     obstacles: Vec<Shape>,
     obstacle_grid: StaticGrid,
     rng: ChaCha8Rng,
@@ -751,11 +821,9 @@ impl Sim {
         } else {
             Fleet::F32(Vec::with_capacity(n))
         };
-        // Room for the first samples of each trace (a run's first 12.8 s, 8 kB a robot):
-        // short runs then do not grow their traces (3 instructions per robot-tick in the
-        // 10 s of the 1000-robot bench). Longer runs grow them as they go.
+        // (A chunk of the traces holds no more sample times than the run can have.)
         let limit_samples = scenario.time_limit_s * 1000.0 / SAMPLE_MS as f64 + 1.0;
-        let trace_capacity = limit_samples.clamp(1.0, 128.0) as usize;
+        let traces = Traces::new(n, limit_samples.clamp(1.0, 1e9) as usize);
         // One sonar disc table per model, shared by its robots.
         let mut sonar_discs: Vec<(&'static RobotModel, SonarDiscs)> = Vec::new();
         let mut discs_of = |model: &'static RobotModel| {
@@ -819,7 +887,6 @@ impl Sim {
                 pose: start,
                 start,
                 goal: goals[i],
-                trace: Vec::with_capacity(trace_capacity),
                 path_m: 0.0,
                 reached_at: None,
                 contacts: 0,
@@ -864,6 +931,7 @@ impl Sim {
             scenario,
             seed,
             robots,
+            traces,
             brains: Brains {
                 fleet,
                 replaced: std::iter::repeat_with(|| None).take(n).collect(),
@@ -1072,10 +1140,10 @@ impl Sim {
             return;
         }
         // Samples every 100 ms, with the phases after this step's radio deliveries.
-        for (i, r) in self.robots.iter_mut().enumerate() {
+        for (i, r) in self.robots.iter().enumerate() {
             let (v, w) = r.pioneer.velocity();
             let brain = &self.brains[i];
-            r.trace.push(Sample {
+            self.traces.push(Sample {
                 t_s,
                 x_m: r.pose.0,
                 y_m: r.pose.1,
@@ -1693,6 +1761,41 @@ mod test {
             let h = [1.57, 0.87, 0.52, 0.17, -0.17, -0.52, -0.87, -1.57][disc % 8];
             let got = kept.of(disc, th, h);
             assert_eq!(got, cone_sectors(th + h), "disc {disc} at {th}");
+        }
+    }
+
+    /// Each robot gets back its own samples, all of them, in order, across the chunks
+    /// (full or not) and whatever the chunk size.
+    #[test]
+    fn each_robot_reads_back_its_own_samples_across_chunks() {
+        for (robots, per_chunk) in [(3, 1), (3, 2), (1, 4), (5, 3), (4, 1000)] {
+            let mut t = Traces::with_rows_per_chunk(robots, per_chunk);
+            assert!(t.is_empty());
+            let rows = 7;
+            for row in 0..rows {
+                for i in 0..robots {
+                    t.push(Sample {
+                        t_s: row as f64,
+                        x_m: i as f64,
+                        y_m: 0.0,
+                        th_rad: 0.0,
+                        v_m_s: 0.0,
+                        w_rad_s: 0.0,
+                        phase: Phase::Driving,
+                        front: 0.0,
+                    });
+                }
+            }
+            assert_eq!(t.len(), rows);
+            for i in 0..robots {
+                let got: Vec<(f64, f64)> = t.of(i).map(|s| (s.t_s, s.x_m)).collect();
+                let want: Vec<(f64, f64)> = (0..rows).map(|r| (r as f64, i as f64)).collect();
+                assert_eq!(
+                    got, want,
+                    "{robots} robots, {per_chunk} rows a chunk, robot {i}"
+                );
+            }
+            assert_eq!(t.chunks.len(), rows.div_ceil(per_chunk));
         }
     }
 
