@@ -6,15 +6,15 @@ use std::process::ExitCode;
 use std::time::Instant as WallClock;
 
 use clap::{Parser, Subcommand};
+use host_sim::aria::{self, Direction};
+use host_sim::report::{self, Report};
+use host_sim::scenario::{self, Scenario};
+use host_sim::sim::Sim;
 
 /// jemalloc on Linux (see host-sim/Cargo.toml for why).
 #[cfg(target_os = "linux")]
 #[global_allocator]
 static ALLOC: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
-use host_sim::aria::{self, Direction};
-use host_sim::report::{self, Report};
-use host_sim::scenario::{self, Scenario};
-use host_sim::sim::Sim;
 
 #[derive(Parser)]
 #[command(

@@ -173,10 +173,10 @@ impl std::ops::IndexMut<usize> for Brains {
 ///
 /// The rows go into chunks of about 1 MiB that are never moved: a thousand traces grown
 /// one vector each would all double in the same step (at 12.8 s, 25.6 s, ...: megabytes
-/// copied and as many fresh pages faulted in at once, a tenth of a second each time),
+/// copied and as many fresh pages faulted in at once, 10 to 100 ms each time),
 /// and each sample time would write a cache line in each of them. Here a sample time
 /// writes one run of memory, and a new chunk comes every few seconds.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Traces {
     /// Robots per row.
     robots: usize,
