@@ -228,12 +228,12 @@ impl Traces {
         self.chunks.is_empty()
     }
 
-    /// Robot `i`'s samples, in time order.
+    /// Robot `i`'s samples, in time order (none for a robot that is not there: a row's
+    /// stride would otherwise run into the next row's robots).
     pub fn of(&self, i: usize) -> impl Iterator<Item = &Sample> + Clone + '_ {
         let n = self.robots;
-        self.chunks
-            .iter()
-            .flat_map(move |c| c.iter().skip(i).step_by(n.max(1)))
+        let chunks = if i < n { &self.chunks[..] } else { &[] };
+        chunks.iter().flat_map(move |c| c.iter().skip(i).step_by(n))
     }
 }
 
@@ -1796,6 +1796,7 @@ mod test {
                 );
             }
             assert_eq!(t.chunks.len(), rows.div_ceil(per_chunk));
+            assert_eq!(t.of(robots).count(), 0, "no robot {robots}");
         }
     }
 
