@@ -9,7 +9,9 @@
 pub mod air;
 pub mod arcos;
 pub mod aria;
+pub mod bench;
 pub mod drive;
+pub mod orca;
 pub mod report;
 pub mod scenario;
 pub mod serve;

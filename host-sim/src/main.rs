@@ -8,7 +8,7 @@ use std::time::Instant as WallClock;
 use clap::{Parser, Subcommand};
 use host_sim::aria::{self, Direction};
 use host_sim::report::{self, Report};
-use host_sim::scenario::{self, Scenario};
+use host_sim::scenario::{self, Algorithm, Scenario};
 use host_sim::sim::Sim;
 
 /// jemalloc on Linux (see host-sim/Cargo.toml for why).
@@ -43,6 +43,31 @@ enum Cmd {
         /// Also write the JSON report here.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// The navigation controller (default: the scenario's).
+        #[arg(long)]
+        controller: Option<Algorithm>,
+    },
+    /// Run the navigation suite: scenario families over seeds, clean and noisy, with each
+    /// controller; write DIR/bench.md, DIR/bench.json and DIR/failed/*.svg.
+    Bench {
+        /// Which suite.
+        #[arg(long, value_enum, default_value = "standard")]
+        suite: host_sim::bench::Suite,
+        /// A controller to run (repeat; default: all).
+        #[arg(long)]
+        controller: Vec<Algorithm>,
+        /// Seeds of each noisy family (and noisy room layouts).
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// Parallel runs (default: every core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Only the families whose name starts with this (repeat).
+        #[arg(long)]
+        family: Vec<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Serve a real-time simulation to ARIA clients over TCP, MobileSim's way: robot k
     /// on PORT + k − 1. Robots with no client run the firmware internally.
@@ -169,8 +194,12 @@ fn run(
     seed: Option<u64>,
     out: &PathBuf,
     report_path: Option<&PathBuf>,
+    controller: Option<Algorithm>,
 ) -> Result<bool, String> {
-    let sc = Scenario::load(name)?;
+    let mut sc = Scenario::load(name)?;
+    if let Some(c) = controller {
+        sc.controller.algorithm = c;
+    }
     let seed = seed.unwrap_or(sc.seed);
     let mut sim = Sim::new(sc, seed)?;
     let tty = std::io::stderr().is_terminal();
@@ -224,6 +253,72 @@ fn run(
     Ok(rep.success)
 }
 
+fn bench(
+    suite: host_sim::bench::Suite,
+    controllers: Vec<Algorithm>,
+    seeds: u64,
+    jobs: Option<usize>,
+    families: &[String],
+    out: &std::path::Path,
+) -> Result<(), String> {
+    use host_sim::bench;
+    let controllers = if controllers.is_empty() {
+        Algorithm::ALL.to_vec()
+    } else {
+        controllers
+    };
+    let mut cases = bench::cases(suite, seeds)?;
+    if !families.is_empty() {
+        cases.retain(|c| families.iter().any(|f| c.family.starts_with(f.as_str())));
+        if cases.is_empty() {
+            return Err(format!("no family starts with any of {families:?}"));
+        }
+    }
+    let jobs = jobs
+        .or_else(|| std::thread::available_parallelism().ok().map(usize::from))
+        .unwrap_or(1);
+    if jobs == 0 {
+        return Err("--jobs must be at least 1".into());
+    }
+    let tty = std::io::stderr().is_terminal();
+    let wall = WallClock::now();
+    let (runs, figures) = bench::run_all(&cases, &controllers, jobs, |done, total| {
+        if tty {
+            eprint!("\r{done}/{total} runs");
+            let _ = std::io::stderr().flush();
+        }
+    })?;
+    if tty {
+        eprintln!();
+    }
+    let rows = bench::aggregate(&runs);
+    let table = bench::markdown(&rows);
+    let failed = out.join("failed");
+    std::fs::create_dir_all(&failed).map_err(|e| format!("{}: {e}", failed.display()))?;
+    let write =
+        |p: PathBuf, s: &str| std::fs::write(&p, s).map_err(|e| format!("{}: {e}", p.display()));
+    write(out.join("bench.md"), &table)?;
+    let json = serde_json::json!({ "rows": rows, "runs": runs });
+    write(
+        out.join("bench.json"),
+        &serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?,
+    )?;
+    for (name, svg) in &figures {
+        write(failed.join(name), svg)?;
+    }
+    let mut stdout = std::io::stdout();
+    let _ = write!(stdout, "{table}");
+    let _ = writeln!(
+        stdout,
+        "{} runs on {jobs} threads in {:.1} s; wrote {}/bench.md, bench.json and {} failed-run figure(s) in failed/",
+        runs.len(),
+        wall.elapsed().as_secs_f64(),
+        out.display(),
+        figures.len()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let cmd = cli.cmd.unwrap_or(Cmd::Run {
@@ -231,6 +326,7 @@ fn main() -> ExitCode {
         seed: None,
         out: "out".into(),
         report: None,
+        controller: None,
     });
     let result = match cmd {
         Cmd::Run {
@@ -238,7 +334,8 @@ fn main() -> ExitCode {
             seed,
             out,
             report,
-        } => match run(&scenario, seed, &out, report.as_ref()) {
+            controller,
+        } => match run(&scenario, seed, &out, report.as_ref(), controller) {
             Ok(true) => Ok(()),
             Ok(false) => {
                 eprintln!("host-sim: the run did not succeed");
@@ -354,6 +451,14 @@ fn main() -> ExitCode {
                 Err("the robot did not arrive".into())
             }
         })(),
+        Cmd::Bench {
+            suite,
+            controller,
+            seeds,
+            jobs,
+            family,
+            out,
+        } => bench(suite, controller, seeds, jobs, &family, &out),
         Cmd::List => {
             for (name, text) in scenario::BUILTIN {
                 let desc = Scenario::from_toml(text)

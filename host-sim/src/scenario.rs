@@ -56,6 +56,48 @@ pub struct ControllerCfg {
     pub k_hand: f64,
     /// Run the fixed-point controller (what a Cortex-M0 runs) rather than f32.
     pub fixed_point: bool,
+    /// Which navigation controller drives the robots.
+    pub algorithm: Algorithm,
+}
+
+/// The navigation controller of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// The paper's fuzzy rule table with NewWay (the reproduction of its figures).
+    #[default]
+    Paper,
+    /// ORCA on true neighbour states (an oracle baseline inside host-sim; no firmware).
+    Orca,
+}
+
+impl Algorithm {
+    /// Every controller, in table order.
+    pub const ALL: [Algorithm; 2] = [Algorithm::Paper, Algorithm::Orca];
+
+    /// Its name on the command line and in tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Paper => "paper",
+            Algorithm::Orca => "orca",
+        }
+    }
+}
+
+impl std::str::FromStr for Algorithm {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Algorithm::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+                format!(
+                    "unknown controller {s:?} (expected one of: {})",
+                    names.join(", ")
+                )
+            })
+    }
 }
 
 impl Default for ControllerCfg {
@@ -67,6 +109,7 @@ impl Default for ControllerCfg {
             k_w: 1.5,
             k_hand: 0.15,
             fixed_point: true,
+            algorithm: Algorithm::default(),
         }
     }
 }

@@ -14,7 +14,8 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::arcos::{OdometryNoise, SimPioneer};
-use crate::scenario::{Obstacle, Scenario};
+use crate::orca::{OrcaBrain, OrcaWorld};
+use crate::scenario::{Algorithm, Obstacle, Scenario};
 use crate::world::{
     Grid, Shape, StaticGrid, V2, circle_clearance, circle_rays, clearance, footprint,
 };
@@ -126,6 +127,8 @@ pub struct Brains {
 enum Fleet {
     Fx(Vec<Node<Fx>>),
     F32(Vec<Node<f32>>),
+    /// The `orca` baseline's oracle brains (with the obstacles as ORCA sees them).
+    Orca(Vec<OrcaBrain>, Box<OrcaWorld>),
 }
 
 impl Brains {
@@ -151,6 +154,7 @@ impl std::ops::Index<usize> for Brains {
         match &self.fleet {
             Fleet::Fx(v) => &v[i],
             Fleet::F32(v) => &v[i],
+            Fleet::Orca(v, _) => &v[i],
         }
     }
 }
@@ -164,6 +168,7 @@ impl std::ops::IndexMut<usize> for Brains {
         match &mut self.fleet {
             Fleet::Fx(v) => &mut v[i],
             Fleet::F32(v) => &mut v[i],
+            Fleet::Orca(v, _) => &mut v[i],
         }
     }
 }
@@ -816,7 +821,9 @@ impl Sim {
         let c = &scenario.controller;
         let mut robots = Vec::new();
         let n = scenario.robots.len();
-        let mut fleet = if c.fixed_point {
+        let mut fleet = if c.algorithm == Algorithm::Orca {
+            Fleet::Orca(Vec::with_capacity(n), Box::default())
+        } else if c.fixed_point {
             Fleet::Fx(Vec::with_capacity(n))
         } else {
             Fleet::F32(Vec::with_capacity(n))
@@ -868,9 +875,19 @@ impl Sim {
             cfg.k_v_milli = (c.k_v * 1000.0) as u16;
             cfg.k_w_milli = (c.k_w * 1000.0) as u16;
             cfg.k_hand_milli = (c.k_hand * 1000.0) as u16;
+            let hand_m = scenario
+                .formation
+                .as_ref()
+                .filter(|f| f.mode == "hand")
+                .map(|f| f.hand_distance_m);
             match &mut fleet {
                 Fleet::Fx(v) => v.push(Node::new(cfg)),
                 Fleet::F32(v) => v.push(Node::new(cfg)),
+                Fleet::Orca(v, _) => {
+                    let mut b = OrcaBrain::new(model, goals[i], c.vel_max_m_s, c.rot_vel_max_rad_s);
+                    b.hand_m = hand_m;
+                    v.push(b);
+                }
             }
             let noise = OdometryNoise {
                 random_frac: scenario.noise.odometry_frac,
@@ -895,11 +912,7 @@ impl Sim {
                 sonar_discs: discs_of(model),
                 cones: ConeSectors::default(),
                 trig: crate::arcos::SinCos::default(),
-                hand_m: scenario
-                    .formation
-                    .as_ref()
-                    .filter(|f| f.mode == "hand")
-                    .map(|f| f.hand_distance_m),
+                hand_m,
             });
         }
         let obstacles: Vec<Shape> = scenario
@@ -925,6 +938,9 @@ impl Sim {
                 }
             })
             .collect();
+        if let Fleet::Orca(_, world) = &mut fleet {
+            **world = OrcaWorld::new(&obstacles);
+        }
         let boxes: Vec<(V2, V2)> = obstacles.iter().map(Shape::aabb).collect();
         let obstacle_grid = StaticGrid::new(&boxes, 2.0);
         Ok(Sim {
@@ -1113,6 +1129,9 @@ impl Sim {
             }
         }
         self.busy = busy;
+        if let Fleet::Orca(..) = self.brains.fleet {
+            self.orca_commands(now);
+        }
         // 3. Radio deliveries due now, in (time, send order).
         let (brains, due, delivered) = (&mut self.brains, &mut self.due, &mut self.radio_delivered);
         self.air.deliver(self.now_ms, |to, frame| {
@@ -1153,6 +1172,35 @@ impl Sim {
                 phase: brain.phase(),
                 front: brain.front(),
             });
+        }
+    }
+
+    /// The `orca` baseline: every oracle brain with a new SIP gets ORCA's velocity from
+    /// the true poses and velocities of all robots (the neighbour choice is ORCA's own).
+    #[cold]
+    fn orca_commands(&mut self, now: Instant) {
+        let Fleet::Orca(brains, world) = &mut self.brains.fleet else {
+            return;
+        };
+        let robots = &self.robots;
+        let agents: Vec<([f64; 2], [f64; 2], f64)> = robots
+            .iter()
+            .zip(brains.iter())
+            .map(|(r, b)| {
+                let (v, _) = r.pioneer.velocity();
+                let (x, y, th) = r.pose;
+                ([x, y], [v * th.cos(), v * th.sin()], b.radius_m)
+            })
+            .collect();
+        let step_s = SAMPLE_MS as f64 / 1000.0;
+        for (i, b) in brains.iter_mut().enumerate() {
+            if !b.take_tick() {
+                continue;
+            }
+            let pose = robots[i].pose;
+            let u = world.velocity(i, &agents, b.preferred(pose), b.vel_max_m_s, step_s);
+            b.command(now, pose, u);
+            self.due[i] = Instant::ZERO;
         }
     }
 
