@@ -332,6 +332,11 @@ impl<R: Real> Avoider<R> {
         &self.lim
     }
 
+    /// Return the gains.
+    pub fn gains(&self) -> &Gains<R> {
+        &self.gains
+    }
+
     /// Forget the held side (a new drive).
     pub fn reset(&mut self) {
         self.side = None;

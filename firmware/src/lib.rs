@@ -18,7 +18,10 @@
 //! * [`consensus`]: the goals of eq. 2, centrally and as a distributed round-based
 //!   agreement over the radio.
 //! * [`control`]: the P go-to-goal law, rate limits, arrival, hand-position control.
-//! * [`avoid`]: sonar perception, safety regions and the fuzzy rule table with NewWay.
+//! * [`avoid`]: sonar perception, safety regions and the fuzzy rule table with NewWay
+//!   (the `paper` controller).
+//! * [`nav`]: the default controller: an obstacle memory, a polar search over free
+//!   corridors, keep-right, boundary following.
 //! * [`math`]: the [`math::Real`] trait, in `f32` and Q16.16 fixed point ([`math::Fx`]);
 //!   the only place with transcendental functions.
 //! * [`node`]: one robot's whole brain, the only thing a board or host-sim calls.
@@ -38,6 +41,7 @@ pub mod control;
 pub mod link;
 pub mod math;
 pub mod model;
+pub mod nav;
 pub mod node;
 pub mod odometry;
 pub mod time;

@@ -28,6 +28,7 @@ use crate::control::{
 use crate::link::{Link, LinkConfig, Motion};
 use crate::math::Real;
 use crate::model::RobotModel;
+use crate::nav::{NavConfig, NavInput, NavOutput, Navigator};
 use crate::time::{Duration, Instant};
 
 /// How the robot picks where to go.
@@ -37,6 +38,17 @@ pub enum Mode {
     Goal,
     /// Online hand-position consensus (eq. 1 on hand points, eq. 5).
     Hand,
+}
+
+/// Which navigation controller drives the robot in goal mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Controller {
+    /// [`crate::nav`]: obstacle memory, free-corridor search, keep-right, boundary
+    /// following.
+    #[default]
+    Nav,
+    /// [`crate::avoid`]: the paper's fuzzy rule table with NewWay, as the paper ran it.
+    Paper,
 }
 
 /// A pose in the world frame, integer units.
@@ -63,6 +75,8 @@ pub struct NodeConfig {
     pub goal: Option<PointMm>,
     /// Goal or hand mode.
     pub mode: Mode,
+    /// The navigation controller (goal mode).
+    pub controller: Controller,
     /// Fleet key for the radio.
     pub key: Key,
     /// Boot epoch for the radio's sequence numbers (a boot counter).
@@ -112,6 +126,7 @@ impl NodeConfig {
             mission: None,
             goal: None,
             mode: Mode::Goal,
+            controller: Controller::default(),
             key,
             epoch: 0,
             link: LinkConfig::default(),
@@ -178,6 +193,7 @@ pub struct Node<R: Real> {
     agreement: Option<Agreement>,
     goal: Option<PointMm>,
     avoider: Avoider<R>,
+    nav: Navigator<R>,
     limiter: RateLimiter<R>,
     arrival: Arrival<R>,
     phase: Phase,
@@ -197,6 +213,7 @@ pub struct Node<R: Real> {
     state_sent: Option<(Instant, Phase)>,
     last_output: Option<AvoidOutput<R>>,
     last_input: Option<AvoidInput<R>>,
+    last_nav: Option<NavOutput<R>>,
     last_cmd: Twist<R>,
     /// Hand mode: the hand reference the consensus moves (and neighbours receive).
     hand_ref: Option<Point<R>>,
@@ -237,6 +254,7 @@ impl<R: Real> Node<R> {
         let th0: R = R::from_milli(cfg.start.th_mrad);
         let radio = Endpoint::new(cfg.key.clone(), cfg.id, cfg.epoch);
         let avoider = Self::avoider_for(&cfg, model, cfg.mission.as_ref());
+        let nav = Self::nav_for(model, &avoider);
         let (tin, tout) = cfg.arrive_mm;
         Node {
             link: Link::new(cfg.link),
@@ -246,6 +264,7 @@ impl<R: Real> Node<R> {
             agreement: None,
             goal: cfg.goal,
             avoider,
+            nav,
             limiter: RateLimiter::new(),
             arrival: Arrival::new(mm_to_m(i32::from(tin)), mm_to_m(i32::from(tout))),
             phase: Phase::Connecting,
@@ -266,6 +285,7 @@ impl<R: Real> Node<R> {
             state_sent: None,
             last_output: None,
             last_input: None,
+            last_nav: None,
             last_cmd: Twist::zero(),
             hand_ref: None,
             sonar_seen: [SonarSeen::NONE; 16],
@@ -308,6 +328,16 @@ impl<R: Real> Node<R> {
             AvoidConfig::paper(cfg.id),
             gains,
             Self::limits_for(v, w, model),
+        )
+    }
+
+    /// The navigator, with the avoider's gains and limits.
+    fn nav_for(model: &'static RobotModel, avoider: &Avoider<R>) -> Navigator<R> {
+        Navigator::new(
+            model,
+            NavConfig::standard(),
+            *avoider.gains(),
+            *avoider.limits(),
         )
     }
 
@@ -371,6 +401,11 @@ impl<R: Real> Node<R> {
         self.last_input.as_ref()
     }
 
+    /// Return the last navigation step's result (the `nav` controller).
+    pub const fn last_nav(&self) -> Option<&NavOutput<R>> {
+        self.last_nav.as_ref()
+    }
+
     /// Return the last command sent to the link.
     pub const fn last_command(&self) -> Twist<R> {
         self.last_cmd
@@ -429,6 +464,7 @@ impl<R: Real> Node<R> {
                     self.goal = None;
                     self.arrival = Arrival::new(self.arrival.tol_in_m, self.arrival.tol_out_m);
                     self.avoider = Self::avoider_for(&self.cfg, self.model, Some(&m));
+                    self.nav = Self::nav_for(self.model, &self.avoider);
                     self.start_agreement(now);
                 }
             }
@@ -688,7 +724,8 @@ impl<R: Real> Node<R> {
         // just because a packet was lost.
         let mut ranges: [Option<R>; 16] = [None; 16];
         let mut any_fresh = false;
-        let mut updated = self.link.take_sonar_updated();
+        let fresh = self.link.take_sonar_updated();
+        let mut updated = fresh;
         let r = self.link.robot();
         let turned = R::from_milli(260);
         // Fresh: arrived at most `sonar_max_age` ago; held: at most `sonar_hold` ago (a
@@ -732,12 +769,20 @@ impl<R: Real> Node<R> {
                 if !any_fresh && self.goal.is_some() && !self.arrival.arrived() {
                     return self.enter_fault(now, Fault::StaleSonar);
                 }
-                self.tick_goal(now, pose, vel, ranges, dt);
+                self.tick_goal(now, pose, vel, ranges, fresh, dt);
             }
         }
     }
 
-    fn tick_goal(&mut self, now: Instant, pose: Pose<R>, vel: R, ranges: [Option<R>; 16], dt: R) {
+    fn tick_goal(
+        &mut self,
+        now: Instant,
+        pose: Pose<R>,
+        vel: R,
+        ranges: [Option<R>; 16],
+        fresh: u16,
+        dt: R,
+    ) {
         self.fault = None;
         let Some(g) = self.goal else {
             self.phase = Phase::Agreeing;
@@ -751,8 +796,31 @@ impl<R: Real> Node<R> {
         if self.arrival.update(dist) {
             self.phase = Phase::Arrived;
             self.avoider.reset();
+            self.nav.reset();
             self.limiter.reset(Twist::zero());
             return self.command(now, Twist::zero());
+        }
+        if self.cfg.controller == Controller::Nav {
+            let out = self.nav.step(&NavInput {
+                pose,
+                goal,
+                range_m: ranges,
+                fresh,
+                now_ms: now.as_millis() as u32,
+            });
+            self.last_nav = Some(out);
+            self.phase = if out.avoiding {
+                Phase::Avoiding
+            } else {
+                Phase::Driving
+            };
+            let cmd = self.limiter.step(out.cmd, dt, self.nav.limits());
+            // The speed cap and a stop are never delayed by the ramp.
+            let cmd = Twist {
+                vel_m_s: cmd.vel_m_s.min(out.cmd.vel_m_s.max(R::ZERO)),
+                ..cmd
+            };
+            return self.command(now, cmd);
         }
         let input = AvoidInput {
             pose,

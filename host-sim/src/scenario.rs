@@ -64,6 +64,9 @@ pub struct ControllerCfg {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algorithm {
+    /// The firmware's default: obstacle memory, free-corridor search, keep-right,
+    /// boundary following (`firmware::nav`).
+    Nav,
     /// The paper's fuzzy rule table with NewWay (the reproduction of its figures).
     #[default]
     Paper,
@@ -73,11 +76,12 @@ pub enum Algorithm {
 
 impl Algorithm {
     /// Every controller, in table order.
-    pub const ALL: [Algorithm; 2] = [Algorithm::Paper, Algorithm::Orca];
+    pub const ALL: [Algorithm; 3] = [Algorithm::Nav, Algorithm::Paper, Algorithm::Orca];
 
     /// Its name on the command line and in tables.
     pub fn name(self) -> &'static str {
         match self {
+            Algorithm::Nav => "nav",
             Algorithm::Paper => "paper",
             Algorithm::Orca => "orca",
         }

@@ -7,7 +7,7 @@
 
 use firmware::math::{Fx, Real};
 use firmware::model::RobotModel;
-use firmware::node::{Mode, Node, NodeConfig, WorldPose};
+use firmware::node::{Controller, Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use protocol::{Gains as PGains, Key, MAX_ROBOTS, Mission, Phase, PointMm};
 use rand::Rng;
@@ -87,7 +87,10 @@ impl<R: Real> Brain for Node<R> {
         Node::goal(self)
     }
     fn front(&self) -> f64 {
-        self.last_output().map_or(0.0, |o| o.mu.front.to_f64())
+        match self.last_nav() {
+            Some(n) => f64::from(u8::from(n.avoiding)),
+            None => self.last_output().map_or(0.0, |o| o.mu.front.to_f64()),
+        }
     }
     fn poll_at(&self) -> Instant {
         Node::poll_at(self)
@@ -870,6 +873,10 @@ impl Sim {
                 y_mm: (g[1] * 1000.0).round() as i32,
             });
             cfg.mode = if hand_mode { Mode::Hand } else { Mode::Goal };
+            cfg.controller = match c.algorithm {
+                Algorithm::Paper => Controller::Paper,
+                Algorithm::Nav | Algorithm::Orca => Controller::Nav,
+            };
             cfg.vel_max_mm_s = (c.vel_max_m_s * 1000.0) as u16;
             cfg.rot_vel_max_mrad_s = (c.rot_vel_max_rad_s * 1000.0) as u16;
             cfg.k_v_milli = (c.k_v * 1000.0) as u16;

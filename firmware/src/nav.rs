@@ -1,0 +1,502 @@
+//! The `nav` controller: an obstacle memory, a polar search over free corridors, a
+//! deterministic keep-right rule and boundary following for traps. It is the default;
+//! the paper's fuzzy table ([`crate::avoid`]) stays selectable as `paper`.
+//!
+//! **Memory.** Each new sonar echo (within [`NavConfig::look_m`]) becomes a point in the
+//! world frame of the robot's own odometry, in a fixed table of [`MEMORY_LEN`] points;
+//! an echo within 8 cm of a kept point refreshes it instead. A point is forgotten after
+//! [`NavConfig::memory_ms`], or as soon as a new reading of a disc looks through it (the
+//! beam came back from farther away: whatever was there has moved). So what is beside
+//! or behind the robot stays known after it leaves every cone, and a robot that has
+//! driven away stops being an obstacle once a beam sees past where it was.
+//!
+//! **Search.** For each of [`DIRECTIONS`] headings from −90° to +90° around the robot's
+//! own, the free length is how far the body (its half-width and front reach plus
+//! [`NavConfig::margin_m`]) could drive straight before a memory point enters it. A
+//! heading is *open* when its free length reaches the goal or [`NavConfig::open_m`].
+//! The robot steers for the open heading nearest the goal's bearing; headings to the
+//! left of the goal cost [`NavConfig::keep_right_rad`] more, so two robots meeting head
+//! on (or a ring of them) all pass keeping right, with no randomness and no radio; the
+//! held heading costs a little less, so it does not dither. With no open heading it
+//! turns in place toward the freest side (held until something opens). The speed is
+//! capped so the robot can always stop within the free length straight ahead (latency,
+//! braking and a closing factor for obstacles that move toward it), and falls to zero
+//! for headings more than 60° off: it then turns in place.
+//!
+//! **Traps.** Without [`NavConfig::progress_m`] of progress toward the goal for
+//! [`NavConfig::stuck_ms`], the robot follows the boundary with the obstacle on its left
+//! (the same hand the keep-right rule uses): it steers for the leftmost open heading.
+//! It leaves once it is [`NavConfig::progress_m`] nearer the goal than where it began
+//! following and the goal's heading is open (Bug2's leave rule, tangent-bug's test),
+//! or after [`NavConfig::follow_ms`] (then it starts afresh, and the progress clock
+//! with it).
+//!
+//! Everything is [`Real`] arithmetic: the same code runs in f32 and Q16.16 fixed point,
+//! with one `atan2` and one `sin`/`cos` pair per tick and no division in the loops.
+
+use crate::control::{Gains, Limits, Point, Pose, Twist};
+use crate::math::Real;
+use crate::model::RobotModel;
+
+/// Points the obstacle memory holds.
+pub const MEMORY_LEN: usize = 48;
+/// Headings searched, −90° to +90° in 15° steps.
+pub const DIRECTIONS: usize = 13;
+/// The headings, mrad.
+const DIRECTION_MRAD: [i32; DIRECTIONS] = [
+    -1571, -1309, -1047, -785, -524, -262, 0, 262, 524, 785, 1047, 1309, 1571,
+];
+/// The index of straight ahead.
+const AHEAD: usize = 6;
+
+/// Tuning. Distances m, times ms or s, speeds m/s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavConfig<R> {
+    /// Clearance kept around the body from any obstacle point.
+    pub margin_m: R,
+    /// Echoes and memory points farther than this are not used.
+    pub look_m: R,
+    /// A heading is open when its free length reaches the goal or this.
+    pub open_m: R,
+    /// A memory point is forgotten this long after it was last seen, ms.
+    pub memory_ms: u32,
+    /// Extra cost of headings left of the goal (the keep-right rule), rad.
+    pub keep_right_rad: R,
+    /// Sensing plus command latency, for the speed cap.
+    pub latency_s: R,
+    /// Braking deceleration assumed for the speed cap.
+    pub brake_m_s2: R,
+    /// The speed cap's stopping distance is multiplied by this (obstacles may close in).
+    pub closing_factor: R,
+    /// Progress toward the goal that counts, and that ends boundary following.
+    pub progress_m: R,
+    /// No progress for this long: follow the boundary, ms.
+    pub stuck_ms: u32,
+    /// Follow the boundary at most this long, ms.
+    pub follow_ms: u32,
+}
+
+impl<R: Real> NavConfig<R> {
+    /// The defaults.
+    pub fn standard() -> Self {
+        NavConfig {
+            margin_m: R::from_milli(100),
+            look_m: R::from_milli(3000),
+            open_m: R::from_milli(1500),
+            memory_ms: 6000,
+            keep_right_rad: R::from_milli(300),
+            latency_s: R::from_milli(350),
+            brake_m_s2: R::from_milli(500),
+            closing_factor: R::from_milli(1500),
+            progress_m: R::from_milli(200),
+            stuck_ms: 12_000,
+            follow_ms: 60_000,
+        }
+    }
+}
+
+/// What the navigator sees in one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavInput<R> {
+    /// Pose in the world frame (odometry composed with the start pose).
+    pub pose: Pose<R>,
+    /// Goal.
+    pub goal: Point<R>,
+    /// Sonar ranges from the transducer face, m (`None`: no reading).
+    pub range_m: [Option<R>; 16],
+    /// The discs whose reading is new this tick (bit `n`: disc `n`).
+    pub fresh: u16,
+    /// The time, ms (wrapping).
+    pub now_ms: u32,
+}
+
+/// What the navigator decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavOutput<R> {
+    /// The command, within the limits.
+    pub cmd: Twist<R>,
+    /// The heading steered for, relative to the robot's, rad.
+    pub heading_rad: R,
+    /// The goal's bearing relative to the robot's heading, rad.
+    pub goal_bearing_rad: R,
+    /// Free length straight ahead, m.
+    pub free_ahead_m: R,
+    /// Steering away from the goal's bearing, turning in place, or following a boundary.
+    pub avoiding: bool,
+    /// Following a boundary.
+    pub following: bool,
+    /// Points in the memory.
+    pub memory_points: u8,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct MemPoint<R> {
+    x_m: R,
+    y_m: R,
+    seen_ms: u32,
+    live: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Disc<R> {
+    x: R,
+    y: R,
+    cos: R,
+    sin: R,
+}
+
+/// Boundary following, while on.
+#[derive(Debug, Clone, Copy)]
+struct Follow<R> {
+    since_ms: u32,
+    start_dist_m: R,
+}
+
+/// The controller for one robot. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Navigator<R> {
+    cfg: NavConfig<R>,
+    gains: Gains<R>,
+    lim: Limits<R>,
+    discs: [Disc<R>; 16],
+    dirs: [(R, R); DIRECTIONS],
+    /// The body's half-width and front reach, margin included.
+    half_width_m: R,
+    front_m: R,
+    memory: [MemPoint<R>; MEMORY_LEN],
+    /// The heading held (index).
+    held: Option<usize>,
+    /// Turning in place with nothing open: to the left if true.
+    spin_left: Option<bool>,
+    best_dist_m: Option<R>,
+    best_at_ms: u32,
+    follow: Option<Follow<R>>,
+}
+
+/// Milliseconds from `a` to `b` (wrapping).
+fn since(b: u32, a: u32) -> u32 {
+    b.wrapping_sub(a)
+}
+
+impl<R: Real> Navigator<R> {
+    /// Make the controller for a model.
+    pub fn new(model: &RobotModel, cfg: NavConfig<R>, gains: Gains<R>, lim: Limits<R>) -> Self {
+        let discs = core::array::from_fn(|i| {
+            let s = model.sonar[i];
+            let heading = R::from_int(i32::from(s.heading_deg)) * R::PI / R::from_int(180);
+            Disc {
+                x: R::from_milli(i32::from(s.x_mm)),
+                y: R::from_milli(i32::from(s.y_mm)),
+                cos: heading.cos(),
+                sin: heading.sin(),
+            }
+        });
+        let dirs = DIRECTION_MRAD.map(|a| {
+            let a = R::from_milli(a);
+            (a.cos(), a.sin())
+        });
+        let (hw, front) = if model.footprint_radius_mm == 0 {
+            (
+                model.footprint_half_width_mm,
+                model.footprint_half_length_mm,
+            )
+        } else {
+            (model.footprint_radius_mm, model.footprint_radius_mm)
+        };
+        Navigator {
+            cfg,
+            gains,
+            lim,
+            discs,
+            dirs,
+            half_width_m: R::from_milli(i32::from(hw)) + cfg.margin_m,
+            front_m: R::from_milli(i32::from(front)) + cfg.margin_m,
+            memory: [MemPoint {
+                x_m: R::ZERO,
+                y_m: R::ZERO,
+                seen_ms: 0,
+                live: false,
+            }; MEMORY_LEN],
+            held: None,
+            spin_left: None,
+            best_dist_m: None,
+            best_at_ms: 0,
+            follow: None,
+        }
+    }
+
+    /// Return the limits.
+    pub fn limits(&self) -> &Limits<R> {
+        &self.lim
+    }
+
+    /// Return the configuration.
+    pub fn config(&self) -> &NavConfig<R> {
+        &self.cfg
+    }
+
+    /// Forget the drive's state (a new goal, or arrival); the memory stays.
+    pub fn reset(&mut self) {
+        self.held = None;
+        self.spin_left = None;
+        self.best_dist_m = None;
+        self.follow = None;
+    }
+
+    /// The highest speed from which the robot stops within `free_m` (latency, braking
+    /// and the closing factor included).
+    pub fn speed_cap_m_s(&self, free_m: R) -> R {
+        let d = free_m / self.cfg.closing_factor;
+        if d <= R::ZERO {
+            return R::ZERO;
+        }
+        let (b, t) = (self.cfg.brake_m_s2, self.cfg.latency_s);
+        (b * ((t * t + (d + d) / b).sqrt() - t)).max(R::ZERO)
+    }
+
+    /// Run one tick.
+    pub fn step(&mut self, input: &NavInput<R>) -> NavOutput<R> {
+        let pose = input.pose;
+        let now = input.now_ms;
+        let (c, s) = (pose.th_rad.cos(), pose.th_rad.sin());
+        let look = self.cfg.look_m;
+        // The memory in the robot frame: (x, y, slot); slot = MEMORY_LEN once forgotten.
+        let mut pts: [(R, R, usize); MEMORY_LEN] = [(R::ZERO, R::ZERO, MEMORY_LEN); MEMORY_LEN];
+        let mut n = 0;
+        for (k, m) in self.memory.iter_mut().enumerate() {
+            if !m.live {
+                continue;
+            }
+            if since(now, m.seen_ms) > self.cfg.memory_ms {
+                m.live = false;
+                continue;
+            }
+            let (dx, dy) = (m.x_m - pose.x_m, m.y_m - pose.y_m);
+            if dx.abs() > look || dy.abs() > look {
+                continue;
+            }
+            pts[n] = (c * dx + s * dy, c * dy - s * dx, k);
+            n += 1;
+        }
+        // New readings: forget what a beam sees through, remember what it echoes from.
+        let clear_short = R::from_milli(150);
+        let cone = R::from_milli(210); // tan 12°: inside the 30° beam, short of its edge
+        let same = R::from_milli(80);
+        for i in 0..16 {
+            if input.fresh & (1 << i) == 0 {
+                continue;
+            }
+            let (Some(r), Some(d)) = (input.range_m[i], self.discs.get(i).copied()) else {
+                continue;
+            };
+            let through = r.min(look) - clear_short;
+            for p in pts.iter_mut().take(n) {
+                if p.2 >= MEMORY_LEN {
+                    continue;
+                }
+                let (qx, qy) = (p.0 - d.x, p.1 - d.y);
+                let along = qx * d.cos + qy * d.sin;
+                if along <= R::ZERO || along >= through {
+                    continue;
+                }
+                let lat = (qy * d.cos - qx * d.sin).abs();
+                if lat < along * cone {
+                    self.memory[p.2].live = false;
+                    p.2 = MEMORY_LEN;
+                }
+            }
+            if r >= look {
+                continue;
+            }
+            let (ex, ey) = (d.x + r * d.cos, d.y + r * d.sin);
+            let (wx, wy) = (pose.x_m + c * ex - s * ey, pose.y_m + s * ex + c * ey);
+            let slot = self.remember(wx, wy, now, same);
+            if let Some(slot) = slot
+                && n < MEMORY_LEN
+                && !pts.iter().take(n).any(|p| p.2 == slot)
+            {
+                pts[n] = (ex, ey, slot);
+                n += 1;
+            }
+        }
+        // Free length along each heading.
+        let mut free = [look; DIRECTIONS];
+        let (hw, front) = (self.half_width_m, self.front_m);
+        for p in pts.iter().take(n) {
+            if p.2 >= MEMORY_LEN {
+                continue;
+            }
+            let (px, py) = (p.0, p.1);
+            for (f, &(dc, ds)) in free.iter_mut().zip(&self.dirs) {
+                let along = px * dc + py * ds;
+                if along <= R::ZERO {
+                    continue;
+                }
+                let lat = (py * dc - px * ds).abs();
+                if lat < hw {
+                    *f = (*f).min((along - front).max(R::ZERO));
+                }
+            }
+        }
+        let memory_points = pts.iter().take(n).filter(|p| p.2 < MEMORY_LEN).count() as u8;
+
+        // The goal.
+        let (gx, gy) = (input.goal.x_m - pose.x_m, input.goal.y_m - pose.y_m);
+        let dist = gx.hypot(gy);
+        let bearing = (gy.atan2(gx) - pose.th_rad).wrap_angle();
+        let need = dist.min(self.cfg.open_m);
+        // Progress, and boundary following.
+        match self.best_dist_m {
+            Some(b) if dist > b - self.cfg.progress_m => {}
+            _ => {
+                self.best_dist_m = Some(dist);
+                self.best_at_ms = now;
+            }
+        }
+        let nearest_goal = self.nearest(bearing);
+        let goal_open = bearing.abs() <= R::PI / R::from_int(2) && free[nearest_goal] >= need;
+        if let Some(f) = self.follow {
+            let done = dist < f.start_dist_m - self.cfg.progress_m && goal_open;
+            if done || since(now, f.since_ms) > self.cfg.follow_ms {
+                self.follow = None;
+                self.best_dist_m = Some(dist);
+                self.best_at_ms = now;
+            }
+        } else if since(now, self.best_at_ms) > self.cfg.stuck_ms {
+            self.follow = Some(Follow {
+                since_ms: now,
+                start_dist_m: dist,
+            });
+        }
+
+        // The heading.
+        let open = |k: usize| free[k] >= need;
+        let choice: Option<usize> = if self.follow.is_some() {
+            // The leftmost open heading: the boundary stays on the left.
+            (0..DIRECTIONS)
+                .rev()
+                .find(|&k| free[k] >= self.cfg.open_m.min(R::from_milli(600)))
+        } else if bearing.abs() > R::from_milli(1745) {
+            // The goal is behind (beyond 100°): turn toward it first.
+            None
+        } else {
+            let mut best: Option<(usize, R)> = None;
+            for k in (0..DIRECTIONS).filter(|&k| open(k)) {
+                let a = R::from_milli(DIRECTION_MRAD[k]);
+                let mut cost = (a - bearing).abs();
+                if a > bearing + R::from_milli(20) {
+                    cost = cost + self.cfg.keep_right_rad;
+                }
+                if self.held == Some(k) {
+                    cost = cost - R::from_milli(100);
+                }
+                if best.is_none_or(|(_, b)| cost < b) {
+                    best = Some((k, cost));
+                }
+            }
+            best.map(|(k, _)| k)
+        };
+        self.held = choice;
+        let heading = match choice {
+            // Toward the goal itself when its own heading is the one chosen.
+            Some(k) if k == nearest_goal && self.follow.is_none() => {
+                self.spin_left = None;
+                bearing
+            }
+            Some(k) => {
+                self.spin_left = None;
+                R::from_milli(DIRECTION_MRAD[k])
+            }
+            None if bearing.abs() > R::from_milli(1745) && self.follow.is_none() => {
+                self.spin_left = None;
+                bearing
+            }
+            None => {
+                // Nothing open: turn in place toward the freer side, held until one opens.
+                let left: R = free[AHEAD + 1..].iter().fold(R::ZERO, |a, &f| a.max(f));
+                let right: R = free[..AHEAD].iter().fold(R::ZERO, |a, &f| a.max(f));
+                let l = *self.spin_left.get_or_insert(left > right);
+                let q = R::PI / R::from_int(2);
+                if l { q } else { -q }
+            }
+        };
+        // The command: turn toward the heading; drive only as far as the heading allows
+        // and no faster than the robot can stop within the free length ahead.
+        let wmax = self.lim.rot_vel_max_rad_s;
+        let w = (self.gains.k_w * heading).clamp(-wmax, wmax);
+        let sixty = R::from_milli(1047);
+        let align = (R::ONE - heading.abs() / sixty).max(R::ZERO);
+        let free_ahead = free[AHEAD];
+        let v = (self.gains.k_v * dist)
+            .min(self.lim.vel_max_m_s)
+            .min(self.speed_cap_m_s(free_ahead))
+            * align;
+        let avoiding = self.follow.is_some()
+            || choice.is_none()
+            || (heading - bearing).abs() > R::from_milli(175);
+        NavOutput {
+            cmd: Twist {
+                vel_m_s: v.max(R::ZERO),
+                rot_vel_rad_s: w,
+            },
+            heading_rad: heading,
+            goal_bearing_rad: bearing,
+            free_ahead_m: free_ahead,
+            avoiding,
+            following: self.follow.is_some(),
+            memory_points,
+        }
+    }
+
+    /// The heading index nearest a bearing (clamped to ±90°).
+    fn nearest(&self, bearing: R) -> usize {
+        let step = R::from_milli(262);
+        let mut k = AHEAD;
+        let mut a = R::ZERO;
+        while bearing > a + step / R::from_int(2) && k + 1 < DIRECTIONS {
+            k += 1;
+            a = a + step;
+        }
+        while bearing < a - step / R::from_int(2) && k > 0 {
+            k -= 1;
+            a = a - step;
+        }
+        k
+    }
+
+    /// Keep an echo at world (x, y): refresh a point within `same` of it, or take a free
+    /// slot, or the oldest. Return its slot.
+    fn remember(&mut self, x: R, y: R, now: u32, same: R) -> Option<usize> {
+        let mut free_slot = None;
+        let mut oldest: Option<(usize, u32)> = None;
+        for (k, m) in self.memory.iter_mut().enumerate() {
+            if !m.live {
+                if free_slot.is_none() {
+                    free_slot = Some(k);
+                }
+                continue;
+            }
+            if (m.x_m - x).abs() < same && (m.y_m - y).abs() < same {
+                *m = MemPoint {
+                    x_m: x,
+                    y_m: y,
+                    seen_ms: now,
+                    live: true,
+                };
+                return Some(k);
+            }
+            let age = since(now, m.seen_ms);
+            if oldest.is_none_or(|(_, a)| age > a) {
+                oldest = Some((k, age));
+            }
+        }
+        let k = free_slot.or(oldest.map(|(k, _)| k))?;
+        self.memory[k] = MemPoint {
+            x_m: x,
+            y_m: y,
+            seen_ms: now,
+            live: true,
+        };
+        Some(k)
+    }
+}
