@@ -68,8 +68,9 @@ for w in [1.0, 1.5]:
            robot(3, 3, 0.8, 180, -3, 0.8, at), robot(4, 3, -0.8, 180, -3, -0.8)], walls)
 
 # corridor: 1.5 m wide, 8 m long; two robots enter from each end (one P3-AT each side).
-walls = [((-4, -0.75), (4, -0.75)), ((-4, 0.75), (4, 0.75))]
-write("corridor", "a 1.5 m x 8 m corridor, two robots entering from each end",
+walls = [((-4, -0.75), (4, -0.75)), ((-4, 0.75), (4, 0.75)),
+         ((-4, 0.75), (-4, 4)), ((-4, -0.75), (-4, -4)), ((4, 0.75), (4, 4)), ((4, -0.75), (4, -4))]
+write("corridor", "a 1.5 m x 8 m corridor between walls, two robots entering from each end",
       [robot(1, -5.2, 0, 0, 6.6, 0), robot(2, -6.6, 0, 0, 5.2, 0, "p3at-sh"),
        robot(3, 5.2, 0, 180, -6.6, 0), robot(4, 6.6, 0, 180, -5.2, 0, "p3at-sh")], walls)
 

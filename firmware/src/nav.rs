@@ -1,9 +1,12 @@
 //! The `nav` controller: an obstacle memory, a polar search over free corridors, a
-//! deterministic keep-right rule and boundary following for traps. It is the default;
-//! the paper's fuzzy table ([`crate::avoid`]) stays selectable as `paper`.
+//! deterministic keep-right rule and boundary following for traps. It is meant to become
+//! the default; the paper's fuzzy table ([`crate::avoid`]) stays selectable as `paper`.
 //!
 //! **Memory.** Each new sonar echo (within [`NavConfig::look_m`]) becomes a point in the
-//! world frame of the robot's own odometry, in a fixed table of [`MEMORY_LEN`] points;
+//! world frame of the robot's own odometry: on the robot's own axis for the two central
+//! discs, whose cones span it (a 30° cone cannot say where in it the echo came from;
+//! on the ±10° beam axes, a robot straight ahead at 3 m would read as half a metre to
+//! the side), on the beam's axis for the others, in a fixed table of [`MEMORY_LEN`] points;
 //! an echo within 8 cm of a kept point refreshes it instead. A point is forgotten after
 //! [`NavConfig::memory_ms`], or as soon as a new reading of a disc looks through it (the
 //! beam came back from farther away: whatever was there has moved). So what is beside
@@ -56,8 +59,13 @@ pub struct NavConfig<R> {
     pub margin_m: R,
     /// Echoes and memory points farther than this are not used.
     pub look_m: R,
-    /// A heading is open when its free length reaches the goal or this.
+    /// A heading is open when its free length reaches the goal or this; a shorter free
+    /// length costs [`Self::shortfall_rad`] in proportion.
     pub open_m: R,
+    /// The cost of a heading with no free length at all, rad.
+    pub shortfall_rad: R,
+    /// A heading is considered only with at least this free length (or the goal's).
+    pub admit_m: R,
     /// A memory point is forgotten this long after it was last seen, ms.
     pub memory_ms: u32,
     /// Extra cost of headings left of the goal (the keep-right rule), rad.
@@ -82,12 +90,14 @@ impl<R: Real> NavConfig<R> {
         NavConfig {
             margin_m: R::from_milli(100),
             look_m: R::from_milli(3000),
-            open_m: R::from_milli(1500),
+            open_m: R::from_milli(2500),
+            shortfall_rad: R::from_milli(1200),
+            admit_m: R::from_milli(400),
             memory_ms: 6000,
             keep_right_rad: R::from_milli(300),
             latency_s: R::from_milli(350),
             brake_m_s2: R::from_milli(500),
-            closing_factor: R::from_milli(1500),
+            closing_factor: R::from_int(2),
             progress_m: R::from_milli(200),
             stuck_ms: 12_000,
             follow_ms: 60_000,
@@ -141,8 +151,13 @@ struct MemPoint<R> {
 struct Disc<R> {
     x: R,
     y: R,
+    /// The beam's axis.
     cos: R,
     sin: R,
+    /// Where an echo is put: on the robot's axis for a cone that spans it, else on the
+    /// beam's axis.
+    put_cos: R,
+    put_sin: R,
 }
 
 /// Boundary following, while on.
@@ -183,12 +198,19 @@ impl<R: Real> Navigator<R> {
     pub fn new(model: &RobotModel, cfg: NavConfig<R>, gains: Gains<R>, lim: Limits<R>) -> Self {
         let discs = core::array::from_fn(|i| {
             let s = model.sonar[i];
-            let heading = R::from_int(i32::from(s.heading_deg)) * R::PI / R::from_int(180);
+            let deg = i32::from(s.heading_deg);
+            // The two central discs (±10°) cover the robot's axis: their echoes go on it.
+            // The others' go on their own axes (at their inner edges, a corridor's walls
+            // would stand in the robot's way a metre ahead).
+            let put_deg = if deg.abs() <= 15 { 0 } else { deg };
+            let rad = |d: i32| R::from_int(d) * R::PI / R::from_int(180);
             Disc {
                 x: R::from_milli(i32::from(s.x_mm)),
                 y: R::from_milli(i32::from(s.y_mm)),
-                cos: heading.cos(),
-                sin: heading.sin(),
+                cos: rad(deg).cos(),
+                sin: rad(deg).sin(),
+                put_cos: rad(put_deg).cos(),
+                put_sin: rad(put_deg).sin(),
             }
         });
         let dirs = DIRECTION_MRAD.map(|a| {
@@ -279,8 +301,10 @@ impl<R: Real> Navigator<R> {
             n += 1;
         }
         // New readings: forget what a beam sees through, remember what it echoes from.
-        let clear_short = R::from_milli(150);
-        let cone = R::from_milli(210); // tan 12°: inside the 30° beam, short of its edge
+        // A beam echoes from the nearest surface in its cone: nothing is nearer anywhere
+        // in it (less a margin for noise).
+        let clear_short = R::from_milli(100);
+        let cone = R::from_milli(268); // tan 15°: the 30° beam
         let same = R::from_milli(80);
         for i in 0..16 {
             if input.fresh & (1 << i) == 0 {
@@ -308,7 +332,7 @@ impl<R: Real> Navigator<R> {
             if r >= look {
                 continue;
             }
-            let (ex, ey) = (d.x + r * d.cos, d.y + r * d.sin);
+            let (ex, ey) = (d.x + r * d.put_cos, d.y + r * d.put_sin);
             let (wx, wy) = (pose.x_m + c * ex - s * ey, pose.y_m + s * ex + c * ey);
             let slot = self.remember(wx, wy, now, same);
             if let Some(slot) = slot
@@ -369,25 +393,26 @@ impl<R: Real> Navigator<R> {
             });
         }
 
-        // The heading.
-        let open = |k: usize| free[k] >= need;
-        let choice: Option<usize> = if self.follow.is_some() {
-            // The leftmost open heading: the boundary stays on the left.
-            (0..DIRECTIONS)
-                .rev()
-                .find(|&k| free[k] >= self.cfg.open_m.min(R::from_milli(600)))
-        } else if bearing.abs() > R::from_milli(1745) {
-            // The goal is behind (beyond 100°): turn toward it first.
-            None
-        } else {
+        // The heading: the cheapest of those with room to make progress. Cost: the turn
+        // away from the goal's bearing, the keep-right rule, and how far short of open the
+        // free length falls (graded: a sonar cone in a corridor puts an echo on its axis
+        // about a metre ahead that is really on a wall, and a yes/no test flickers on it).
+        let admit = dist.min(self.cfg.admit_m);
+        let shortfall = self.cfg.shortfall_rad / self.cfg.open_m;
+        // The open heading nearest the goal's bearing, at the least cost.
+        let toward_goal = |held: Option<usize>| -> Option<usize> {
+            if bearing.abs() > R::from_milli(1745) {
+                // The goal is behind (beyond 100°): turn toward it first.
+                return None;
+            }
             let mut best: Option<(usize, R)> = None;
-            for k in (0..DIRECTIONS).filter(|&k| open(k)) {
+            for k in (0..DIRECTIONS).filter(|&k| free[k] >= admit) {
                 let a = R::from_milli(DIRECTION_MRAD[k]);
-                let mut cost = (a - bearing).abs();
+                let mut cost = (a - bearing).abs() + (need - free[k]).max(R::ZERO) * shortfall;
                 if a > bearing + R::from_milli(20) {
                     cost = cost + self.cfg.keep_right_rad;
                 }
-                if self.held == Some(k) {
+                if held == Some(k) {
                     cost = cost - R::from_milli(100);
                 }
                 if best.is_none_or(|(_, b)| cost < b) {
@@ -395,6 +420,17 @@ impl<R: Real> Navigator<R> {
                 }
             }
             best.map(|(k, _)| k)
+        };
+        let wall_open = self.cfg.open_m.min(R::from_milli(600));
+        let choice: Option<usize> = if self.follow.is_some() {
+            // The leftmost open heading: the boundary stays on the left. With nothing
+            // blocked on the left at all there is no boundary to follow here: the goal.
+            match (0..DIRECTIONS).rev().find(|&k| free[k] >= wall_open) {
+                Some(k) if k + 1 < DIRECTIONS => Some(k),
+                _ => toward_goal(self.held),
+            }
+        } else {
+            toward_goal(self.held)
         };
         self.held = choice;
         let heading = match choice {

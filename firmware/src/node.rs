@@ -44,10 +44,10 @@ pub enum Mode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Controller {
     /// [`crate::nav`]: obstacle memory, free-corridor search, keep-right, boundary
-    /// following.
-    #[default]
+    /// following (not yet the default: it still touches walls under sonar noise).
     Nav,
     /// [`crate::avoid`]: the paper's fuzzy rule table with NewWay, as the paper ran it.
+    #[default]
     Paper,
 }
 
@@ -809,6 +809,13 @@ impl<R: Real> Node<R> {
                 now_ms: now.as_millis() as u32,
             });
             self.last_nav = Some(out);
+            self.last_input = Some(AvoidInput {
+                pose,
+                goal,
+                vel_m_s: vel,
+                range_m: ranges,
+                driven_m: self.driven_m,
+            });
             self.phase = if out.avoiding {
                 Phase::Avoiding
             } else {

@@ -146,6 +146,44 @@ impl Brains {
     }
 }
 
+impl Brains {
+    /// Robot `i`'s last `nav` step, in plain numbers.
+    pub fn nav_output(&self, i: usize) -> Option<NavSummary> {
+        fn of<R: Real>(n: &firmware::nav::NavOutput<R>) -> NavSummary {
+            NavSummary {
+                heading_rad: n.heading_rad.to_f64(),
+                goal_bearing_rad: n.goal_bearing_rad.to_f64(),
+                free_ahead_m: n.free_ahead_m.to_f64(),
+                avoiding: n.avoiding,
+                following: n.following,
+                memory_points: n.memory_points,
+            }
+        }
+        match &self.fleet {
+            Fleet::Fx(v) => v.get(i)?.last_nav().map(of),
+            Fleet::F32(v) => v.get(i)?.last_nav().map(of),
+            Fleet::Orca(..) => None,
+        }
+    }
+}
+
+/// A `nav` step's result in plain numbers (see `firmware::nav::NavOutput`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavSummary {
+    /// The heading steered for, relative to the robot's, rad.
+    pub heading_rad: f64,
+    /// The goal's bearing, relative, rad.
+    pub goal_bearing_rad: f64,
+    /// Free length straight ahead, m.
+    pub free_ahead_m: f64,
+    /// Avoiding.
+    pub avoiding: bool,
+    /// Following a boundary.
+    pub following: bool,
+    /// Points in the memory.
+    pub memory_points: u8,
+}
+
 impl std::ops::Index<usize> for Brains {
     type Output = dyn Brain;
 
