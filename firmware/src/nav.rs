@@ -297,8 +297,10 @@ impl<R: Real> Navigator<R> {
             if dx.abs() > look || dy.abs() > look {
                 continue;
             }
-            pts[n] = (c * dx + s * dy, c * dy - s * dx, k);
-            n += 1;
+            if let Some(p) = pts.get_mut(n) {
+                *p = (c * dx + s * dy, c * dy - s * dx, k);
+                n += 1;
+            }
         }
         // New readings: forget what a beam sees through, remember what it echoes from.
         // A beam echoes from the nearest surface in its cone: nothing is nearer anywhere
@@ -325,7 +327,9 @@ impl<R: Real> Navigator<R> {
                 }
                 let lat = (qy * d.cos - qx * d.sin).abs();
                 if lat < along * cone {
-                    self.memory[p.2].live = false;
+                    if let Some(m) = self.memory.get_mut(p.2) {
+                        m.live = false;
+                    }
                     p.2 = MEMORY_LEN;
                 }
             }
@@ -336,10 +340,10 @@ impl<R: Real> Navigator<R> {
             let (wx, wy) = (pose.x_m + c * ex - s * ey, pose.y_m + s * ex + c * ey);
             let slot = self.remember(wx, wy, now, same);
             if let Some(slot) = slot
-                && n < MEMORY_LEN
                 && !pts.iter().take(n).any(|p| p.2 == slot)
+                && let Some(p) = pts.get_mut(n)
             {
-                pts[n] = (ex, ey, slot);
+                *p = (ex, ey, slot);
                 n += 1;
             }
         }
@@ -378,7 +382,8 @@ impl<R: Real> Navigator<R> {
             }
         }
         let nearest_goal = self.nearest(bearing);
-        let goal_open = bearing.abs() <= R::PI / R::from_int(2) && free[nearest_goal] >= need;
+        let goal_open = bearing.abs() <= R::PI / R::from_int(2)
+            && free.get(nearest_goal).is_some_and(|&f| f >= need);
         if let Some(f) = self.follow {
             let done = dist < f.start_dist_m - self.cfg.progress_m && goal_open;
             if done || since(now, f.since_ms) > self.cfg.follow_ms {
@@ -406,9 +411,12 @@ impl<R: Real> Navigator<R> {
                 return None;
             }
             let mut best: Option<(usize, R)> = None;
-            for k in (0..DIRECTIONS).filter(|&k| free[k] >= admit) {
-                let a = R::from_milli(DIRECTION_MRAD[k]);
-                let mut cost = (a - bearing).abs() + (need - free[k]).max(R::ZERO) * shortfall;
+            for (k, (&f, &mrad)) in free.iter().zip(&DIRECTION_MRAD).enumerate() {
+                if f < admit {
+                    continue;
+                }
+                let a = R::from_milli(mrad);
+                let mut cost = (a - bearing).abs() + (need - f).max(R::ZERO) * shortfall;
                 if a > bearing + R::from_milli(20) {
                     cost = cost + self.cfg.keep_right_rad;
                 }
@@ -425,7 +433,7 @@ impl<R: Real> Navigator<R> {
         let choice: Option<usize> = if self.follow.is_some() {
             // The leftmost open heading: the boundary stays on the left. With nothing
             // blocked on the left at all there is no boundary to follow here: the goal.
-            match (0..DIRECTIONS).rev().find(|&k| free[k] >= wall_open) {
+            match free.iter().rposition(|&f| f >= wall_open) {
                 Some(k) if k + 1 < DIRECTIONS => Some(k),
                 _ => toward_goal(self.held),
             }
@@ -441,7 +449,7 @@ impl<R: Real> Navigator<R> {
             }
             Some(k) => {
                 self.spin_left = None;
-                R::from_milli(DIRECTION_MRAD[k])
+                R::from_milli(DIRECTION_MRAD.get(k).copied().unwrap_or(0))
             }
             None if bearing.abs() > R::from_milli(1745) && self.follow.is_none() => {
                 self.spin_left = None;
@@ -527,7 +535,7 @@ impl<R: Real> Navigator<R> {
             }
         }
         let k = free_slot.or(oldest.map(|(k, _)| k))?;
-        self.memory[k] = MemPoint {
+        *self.memory.get_mut(k)? = MemPoint {
             x_m: x,
             y_m: y,
             seen_ms: now,
