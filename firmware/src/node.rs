@@ -800,7 +800,14 @@ impl<R: Real> Node<R> {
             self.limiter.reset(Twist::zero());
             return self.command(now, Twist::zero());
         }
-        if self.cfg.controller == Controller::Nav {
+        let input = AvoidInput {
+            pose,
+            goal,
+            vel_m_s: vel,
+            range_m: ranges,
+            driven_m: self.driven_m,
+        };
+        let (target, avoiding, lim) = if self.cfg.controller == Controller::Nav {
             let out = self.nav.step(&NavInput {
                 pose,
                 goal,
@@ -809,47 +816,24 @@ impl<R: Real> Node<R> {
                 now_ms: now.as_millis() as u32,
             });
             self.last_nav = Some(out);
-            self.last_input = Some(AvoidInput {
-                pose,
-                goal,
-                vel_m_s: vel,
-                range_m: ranges,
-                driven_m: self.driven_m,
-            });
-            self.phase = if out.avoiding {
-                Phase::Avoiding
-            } else {
-                Phase::Driving
-            };
-            let cmd = self.limiter.step(out.cmd, dt, self.nav.limits());
-            // The speed cap and a stop are never delayed by the ramp.
-            let cmd = Twist {
-                vel_m_s: cmd.vel_m_s.min(out.cmd.vel_m_s.max(R::ZERO)),
-                ..cmd
-            };
-            return self.command(now, cmd);
-        }
-        let input = AvoidInput {
-            pose,
-            goal,
-            vel_m_s: vel,
-            range_m: ranges,
-            driven_m: self.driven_m,
+            (out.cmd, out.avoiding, *self.nav.limits())
+        } else {
+            let out = self.avoider.step(&input);
+            self.last_output = Some(out);
+            (out.cmd, out.avoiding(), *self.avoider.limits())
         };
-        let out = self.avoider.step(&input);
         self.last_input = Some(input);
-        self.phase = if out.avoiding() {
+        self.phase = if avoiding {
             Phase::Avoiding
         } else {
             Phase::Driving
         };
-        let cmd = self.limiter.step(out.cmd, dt, self.avoider.limits());
-        // The governor and a stop are never delayed by the ramp.
+        let cmd = self.limiter.step(target, dt, &lim);
+        // The governor (or speed cap) and a stop are never delayed by the ramp.
         let cmd = Twist {
-            vel_m_s: cmd.vel_m_s.min(out.cmd.vel_m_s.max(R::ZERO)),
+            vel_m_s: cmd.vel_m_s.min(target.vel_m_s.max(R::ZERO)),
             ..cmd
         };
-        self.last_output = Some(out);
         self.command(now, cmd);
     }
 

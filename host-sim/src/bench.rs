@@ -111,39 +111,41 @@ pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
             });
         }
     };
-    let (fixed_names, paper, rooms, room_layouts, noisy_fixed): (
-        Vec<&str>,
-        Vec<&str>,
-        Vec<usize>,
-        u64,
-        Vec<&str>,
-    ) = match suite {
-        Suite::Quick => (
-            vec![
-                "swap-2",
-                "swap-4",
-                "swap-8",
-                "cross",
-                "door-1.5-2",
-                "corridor",
-                "trap-u",
-            ],
-            vec!["case1", "case3"],
-            vec![6],
-            3,
-            vec!["swap-4", "door-1.5-2", "trap-u"],
-        ),
-        Suite::Standard => (
-            SCENARIOS.iter().map(|(n, _)| *n).collect(),
-            PAPER.to_vec(),
-            vec![6, 12, 24],
-            20,
-            SCENARIOS.iter().map(|(n, _)| *n).collect(),
-        ),
+    let all: Vec<&str> = SCENARIOS.iter().map(|(n, _)| *n).collect();
+    let quick = suite == Suite::Quick;
+    let fixed_names = if quick {
+        vec![
+            "swap-2",
+            "swap-4",
+            "swap-8",
+            "cross",
+            "door-1.5-2",
+            "corridor",
+            "trap-u",
+        ]
+    } else {
+        all.clone()
     };
-    let noisy_seeds = match suite {
-        Suite::Quick => noisy_seeds.min(2),
-        Suite::Standard => noisy_seeds,
+    let noisy_fixed = if quick {
+        vec!["swap-4", "door-1.5-2", "trap-u"]
+    } else {
+        all
+    };
+    let paper = if quick {
+        vec!["case1", "case3"]
+    } else {
+        PAPER.to_vec()
+    };
+    let (rooms, room_layouts) = if quick {
+        (vec![6], 3)
+    } else {
+        (vec![6, 12, 24], 20)
+    };
+    // The quick suite has no noisy paper or room runs, and at most two noisy seeds.
+    let (noisy_seeds, noisy_paper_and_rooms) = if quick {
+        (noisy_seeds.min(2), 0)
+    } else {
+        (noisy_seeds, noisy_seeds)
     };
     for name in &fixed_names {
         add(name, fixed(name)?, 1..=1, false);
@@ -154,29 +156,20 @@ pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
     for name in &paper {
         let sc = Scenario::load(name)?;
         add("paper", sc.clone(), sc.seed..=sc.seed, false);
-        if suite == Suite::Standard {
-            add("paper", sc, 1..=noisy_seeds, true);
-        }
+        add("paper", sc, 1..=noisy_paper_and_rooms, true);
     }
     for &n in &rooms {
         let family = format!("rooms-{n}");
-        for layout in 1..=room_layouts {
+        let layouts = (1..=room_layouts)
+            .map(|l| (l, false))
+            .chain((1..=noisy_paper_and_rooms).map(|l| (l, true)));
+        for (layout, noisy) in layouts {
             add(
                 &family,
                 random_room(n, 4, 10.0, layout),
                 layout..=layout,
-                false,
+                noisy,
             );
-        }
-        if suite == Suite::Standard {
-            for layout in 1..=noisy_seeds {
-                add(
-                    &family,
-                    random_room(n, 4, 10.0, layout),
-                    layout..=layout,
-                    true,
-                );
-            }
         }
     }
     Ok(out)

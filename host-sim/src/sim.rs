@@ -144,9 +144,7 @@ impl Brains {
     pub fn is_empty(&self) -> bool {
         self.replaced.is_empty()
     }
-}
 
-impl Brains {
     /// Robot `i`'s last `nav` step, in plain numbers.
     pub fn nav_output(&self, i: usize) -> Option<NavSummary> {
         fn of<R: Real>(n: &firmware::nav::NavOutput<R>) -> NavSummary {
@@ -1227,6 +1225,13 @@ impl Sim {
         let Fleet::Orca(brains, world) = &mut self.brains.fleet else {
             return;
         };
+        // Most steps bring no SIP: the agents are gathered only when one did.
+        let ticked: Vec<usize> = (0..brains.len())
+            .filter(|&i| brains[i].take_tick())
+            .collect();
+        if ticked.is_empty() {
+            return;
+        }
         let robots = &self.robots;
         let agents: Vec<([f64; 2], [f64; 2], f64)> = robots
             .iter()
@@ -1238,10 +1243,8 @@ impl Sim {
             })
             .collect();
         let step_s = SAMPLE_MS as f64 / 1000.0;
-        for (i, b) in brains.iter_mut().enumerate() {
-            if !b.take_tick() {
-                continue;
-            }
+        for i in ticked {
+            let b = &mut brains[i];
             let pose = robots[i].pose;
             let u = world.velocity(i, &agents, b.preferred(pose), b.vel_max_m_s, step_s);
             b.command(now, pose, u);
