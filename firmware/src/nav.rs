@@ -37,6 +37,8 @@
 //! Everything is [`Real`] arithmetic: the same code runs in f32 and Q16.16 fixed point,
 //! with one `atan2` and one `sin`/`cos` pair per tick and no division in the loops.
 
+use heapless::Vec;
+
 use crate::control::{Gains, Limits, Point, Pose, Twist};
 use crate::math::Real;
 use crate::model::RobotModel;
@@ -283,8 +285,7 @@ impl<R: Real> Navigator<R> {
         let (c, s) = (pose.th_rad.cos(), pose.th_rad.sin());
         let look = self.cfg.look_m;
         // The memory in the robot frame: (x, y, slot); slot = MEMORY_LEN once forgotten.
-        let mut pts: [(R, R, usize); MEMORY_LEN] = [(R::ZERO, R::ZERO, MEMORY_LEN); MEMORY_LEN];
-        let mut n = 0;
+        let mut pts: Vec<(R, R, usize), MEMORY_LEN> = Vec::new();
         for (k, m) in self.memory.iter_mut().enumerate() {
             if !m.live {
                 continue;
@@ -297,10 +298,8 @@ impl<R: Real> Navigator<R> {
             if dx.abs() > look || dy.abs() > look {
                 continue;
             }
-            if let Some(p) = pts.get_mut(n) {
-                *p = (c * dx + s * dy, c * dy - s * dx, k);
-                n += 1;
-            }
+            // (The memory has no more points than this holds.)
+            let _ = pts.push((c * dx + s * dy, c * dy - s * dx, k));
         }
         // New readings: forget what a beam sees through, remember what it echoes from.
         // A beam echoes from the nearest surface in its cone: nothing is nearer anywhere
@@ -316,7 +315,7 @@ impl<R: Real> Navigator<R> {
                 continue;
             };
             let through = r.min(look) - clear_short;
-            for p in pts.iter_mut().take(n) {
+            for p in pts.iter_mut() {
                 if p.2 >= MEMORY_LEN {
                     continue;
                 }
@@ -340,33 +339,33 @@ impl<R: Real> Navigator<R> {
             let (wx, wy) = (pose.x_m + c * ex - s * ey, pose.y_m + s * ex + c * ey);
             let slot = self.remember(wx, wy, now, same);
             if let Some(slot) = slot
-                && !pts.iter().take(n).any(|p| p.2 == slot)
-                && let Some(p) = pts.get_mut(n)
+                && !pts.iter().any(|p| p.2 == slot)
             {
-                *p = (ex, ey, slot);
-                n += 1;
+                let _ = pts.push((ex, ey, slot));
             }
         }
         // Free length along each heading.
         let mut free = [look; DIRECTIONS];
         let (hw, front) = (self.half_width_m, self.front_m);
-        for p in pts.iter().take(n) {
-            if p.2 >= MEMORY_LEN {
+        for p in &pts {
+            // A point more than a half-width behind the robot is farther than that from
+            // every heading within ±90° (their rays have x ≥ 0): it blocks none.
+            if p.2 >= MEMORY_LEN || p.0 < -hw {
                 continue;
             }
             let (px, py) = (p.0, p.1);
             for (f, &(dc, ds)) in free.iter_mut().zip(&self.dirs) {
-                let along = px * dc + py * ds;
-                if along <= R::ZERO {
+                let hit = px * dc + py * ds - front;
+                // Only a point nearer than the free length so far can shorten it.
+                if hit >= *f || hit + front <= R::ZERO {
                     continue;
                 }
-                let lat = (py * dc - px * ds).abs();
-                if lat < hw {
-                    *f = (*f).min((along - front).max(R::ZERO));
+                if (py * dc - px * ds).abs() < hw {
+                    *f = hit.max(R::ZERO);
                 }
             }
         }
-        let memory_points = pts.iter().take(n).filter(|p| p.2 < MEMORY_LEN).count() as u8;
+        let memory_points = pts.iter().filter(|p| p.2 < MEMORY_LEN).count() as u8;
 
         // The goal.
         let (gx, gy) = (input.goal.x_m - pose.x_m, input.goal.y_m - pose.y_m);
