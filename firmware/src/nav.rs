@@ -349,8 +349,9 @@ impl<R: Real> Navigator<R> {
         let (hw, front) = (self.half_width_m, self.front_m);
         for p in &pts {
             // A point more than a half-width behind the robot is farther than that from
-            // every heading within ±90° (their rays have x ≥ 0): it blocks none.
-            if p.2 >= MEMORY_LEN || p.0 < -hw {
+            // every heading within ±90°: their rays have x ≥ 0, but for ±1571 mrad, whose
+            // cosine is −0.0002, over the few metres looked at (hence the millimetre).
+            if p.2 >= MEMORY_LEN || p.0 < -(hw + R::from_milli(1)) {
                 continue;
             }
             let (px, py) = (p.0, p.1);
