@@ -1,4 +1,4 @@
-//! The firmware on a Raspberry Pi Pico. Wiring (see the README):
+//! The firmware on a Raspberry Pi Pico. Wiring (see docs/boards.md):
 //!
 //! * UART0, GP0 (TX) and GP1 (RX), 9600 8N1: the Pioneer's HOST serial port, through an
 //!   RS-232 level shifter (a MAX3232 board: the Pioneer's port is RS-232, the Pico 3.3 V).
