@@ -84,6 +84,19 @@ pub struct NavConfig<R> {
     pub stuck_ms: u32,
     /// Follow the boundary at most this long, ms.
     pub follow_ms: u32,
+    /// The most the goal's bearing leans right with obstacles near the path ahead, rad
+    /// (a symmetric crowd then turns into a roundabout instead of a knot).
+    pub crowd_bias_rad: R,
+    /// Obstacles count as near the path within this distance ahead ...
+    pub crowd_ahead_m: R,
+    /// ... and this far to either side of it.
+    pub crowd_side_m: R,
+    /// Nothing open this long: back away, ms.
+    pub back_after_ms: u32,
+    /// Backing speed, m/s, and for how long at a time, ms.
+    pub back_vel_m_s: R,
+    /// (See [`Self::back_vel_m_s`].)
+    pub back_ms: u32,
 }
 
 impl<R: Real> NavConfig<R> {
@@ -103,6 +116,12 @@ impl<R: Real> NavConfig<R> {
             progress_m: R::from_milli(200),
             stuck_ms: 12_000,
             follow_ms: 60_000,
+            crowd_bias_rad: R::from_milli(500),
+            crowd_ahead_m: R::from_milli(2000),
+            crowd_side_m: R::from_milli(1000),
+            back_after_ms: 3000,
+            back_vel_m_s: R::from_milli(100),
+            back_ms: 1500,
         }
     }
 }
@@ -177,9 +196,13 @@ pub struct Navigator<R> {
     lim: Limits<R>,
     discs: [Disc<R>; 16],
     dirs: [(R, R); DIRECTIONS],
-    /// The body's half-width and front reach, margin included.
+    /// The body's half-width, front and rear reach, margin included.
     half_width_m: R,
     front_m: R,
+    rear_m: R,
+    /// A rectangular body's corners sweep this circle when it turns in place (its
+    /// half-diagonal and a margin); 0 for a disc, which sweeps nothing new.
+    turn_reach_m: R,
     memory: [MemPoint<R>; MEMORY_LEN],
     /// The heading held (index).
     held: Option<usize>,
@@ -188,6 +211,10 @@ pub struct Navigator<R> {
     best_dist_m: Option<R>,
     best_at_ms: u32,
     follow: Option<Follow<R>>,
+    /// Since when nothing has been open ahead.
+    blocked_since_ms: Option<u32>,
+    /// Backing away until then.
+    back_until_ms: Option<u32>,
 }
 
 /// Milliseconds from `a` to `b` (wrapping).
@@ -219,6 +246,13 @@ impl<R: Real> Navigator<R> {
             let a = R::from_milli(a);
             (a.cos(), a.sin())
         });
+        let turn_reach_m = if model.footprint_radius_mm == 0 {
+            R::from_milli(i32::from(model.footprint_half_width_mm))
+                .hypot(R::from_milli(i32::from(model.footprint_half_length_mm)))
+                + R::from_milli(30)
+        } else {
+            R::ZERO
+        };
         let (hw, front) = if model.footprint_radius_mm == 0 {
             (
                 model.footprint_half_width_mm,
@@ -235,6 +269,8 @@ impl<R: Real> Navigator<R> {
             dirs,
             half_width_m: R::from_milli(i32::from(hw)) + cfg.margin_m,
             front_m: R::from_milli(i32::from(front)) + cfg.margin_m,
+            rear_m: R::from_milli(i32::from(front)) + cfg.margin_m,
+            turn_reach_m,
             memory: [MemPoint {
                 x_m: R::ZERO,
                 y_m: R::ZERO,
@@ -246,6 +282,8 @@ impl<R: Real> Navigator<R> {
             best_dist_m: None,
             best_at_ms: 0,
             follow: None,
+            blocked_since_ms: None,
+            back_until_ms: None,
         }
     }
 
@@ -265,6 +303,8 @@ impl<R: Real> Navigator<R> {
         self.spin_left = None;
         self.best_dist_m = None;
         self.follow = None;
+        self.blocked_since_ms = None;
+        self.back_until_ms = None;
     }
 
     /// The highest speed from which the robot stops within `free_m` (latency, braking
@@ -344,17 +384,41 @@ impl<R: Real> Navigator<R> {
                 let _ = pts.push((ex, ey, slot));
             }
         }
-        // Free length along each heading.
+        // The goal.
+        let (gx, gy) = (input.goal.x_m - pose.x_m, input.goal.y_m - pose.y_m);
+        let dist = gx.hypot(gy);
+        let bearing = (gy.atan2(gx) - pose.th_rad).wrap_angle();
+        // Free length along each heading, and straight back; how near the nearest
+        // obstacle comes to the path ahead (1 at the body, 0 at the crowd window's end,
+        // only nearer than the goal).
         let mut free = [look; DIRECTIONS];
+        let mut free_back = look;
+        let mut crowd = R::ZERO;
+        let mut turn_blocked = false;
+        let reach = self.turn_reach_m;
+        let crowd_reach = self.cfg.crowd_ahead_m.min(dist);
+        let inv_crowd = R::ONE / self.cfg.crowd_ahead_m;
         let (hw, front) = (self.half_width_m, self.front_m);
         for p in &pts {
             // A point more than a half-width behind the robot is farther than that from
             // every heading within ±90°: their rays have x ≥ 0, but for ±1571 mrad, whose
             // cosine is −0.0002, over the few metres looked at (hence the millimetre).
-            if p.2 >= MEMORY_LEN || p.0 < -(hw + R::from_milli(1)) {
+            if p.2 >= MEMORY_LEN {
                 continue;
             }
             let (px, py) = (p.0, p.1);
+            if px.abs() < reach && py.abs() < reach && px * px + py * py < reach * reach {
+                turn_blocked = true;
+            }
+            if px < R::ZERO && py.abs() < hw {
+                free_back = free_back.min((-px - self.rear_m).max(R::ZERO));
+            }
+            if px > R::ZERO && px < crowd_reach && py.abs() < self.cfg.crowd_side_m {
+                crowd = crowd.max(R::ONE - px * inv_crowd);
+            }
+            if px < -(hw + R::from_milli(1)) {
+                continue;
+            }
             for (f, &(dc, ds)) in free.iter_mut().zip(&self.dirs) {
                 let hit = px * dc + py * ds - front;
                 // Only a point nearer than the free length so far can shorten it.
@@ -368,10 +432,6 @@ impl<R: Real> Navigator<R> {
         }
         let memory_points = pts.iter().filter(|p| p.2 < MEMORY_LEN).count() as u8;
 
-        // The goal.
-        let (gx, gy) = (input.goal.x_m - pose.x_m, input.goal.y_m - pose.y_m);
-        let dist = gx.hypot(gy);
-        let bearing = (gy.atan2(gx) - pose.th_rad).wrap_angle();
         let need = dist.min(self.cfg.open_m);
         // Progress, and boundary following.
         match self.best_dist_m {
@@ -381,9 +441,13 @@ impl<R: Real> Navigator<R> {
                 self.best_at_ms = now;
             }
         }
-        let nearest_goal = self.nearest(bearing);
+        // With obstacles near the path, steer for a bearing leaned right (keep right).
+        let steer = bearing - self.cfg.crowd_bias_rad * crowd;
+        let nearest_goal = self.nearest(steer);
+        // The goal is behind (beyond 100°): turn toward it first.
+        let goal_behind = steer.abs() > R::from_milli(1745);
         let goal_open = bearing.abs() <= R::PI / R::from_int(2)
-            && free.get(nearest_goal).is_some_and(|&f| f >= need);
+            && free.get(self.nearest(bearing)).is_some_and(|&f| f >= need);
         if let Some(f) = self.follow {
             let done = dist < f.start_dist_m - self.cfg.progress_m && goal_open;
             if done || since(now, f.since_ms) > self.cfg.follow_ms {
@@ -406,8 +470,7 @@ impl<R: Real> Navigator<R> {
         let shortfall = self.cfg.shortfall_rad / self.cfg.open_m;
         // The open heading nearest the goal's bearing, at the least cost.
         let toward_goal = |held: Option<usize>| -> Option<usize> {
-            if bearing.abs() > R::from_milli(1745) {
-                // The goal is behind (beyond 100°): turn toward it first.
+            if goal_behind {
                 return None;
             }
             let mut best: Option<(usize, R)> = None;
@@ -416,8 +479,8 @@ impl<R: Real> Navigator<R> {
                     continue;
                 }
                 let a = R::from_milli(mrad);
-                let mut cost = (a - bearing).abs() + (need - f).max(R::ZERO) * shortfall;
-                if a > bearing + R::from_milli(20) {
+                let mut cost = (a - steer).abs() + (need - f).max(R::ZERO) * shortfall;
+                if a > steer + R::from_milli(20) {
                     cost = cost + self.cfg.keep_right_rad;
                 }
                 if held == Some(k) {
@@ -445,13 +508,13 @@ impl<R: Real> Navigator<R> {
             // Toward the goal itself when its own heading is the one chosen.
             Some(k) if k == nearest_goal && self.follow.is_none() => {
                 self.spin_left = None;
-                bearing
+                steer
             }
             Some(k) => {
                 self.spin_left = None;
                 R::from_milli(DIRECTION_MRAD.get(k).copied().unwrap_or(0))
             }
-            None if bearing.abs() > R::from_milli(1745) && self.follow.is_none() => {
+            None if goal_behind && self.follow.is_none() => {
                 self.spin_left = None;
                 bearing
             }
@@ -471,16 +534,47 @@ impl<R: Real> Navigator<R> {
         let sixty = R::from_milli(1047);
         let align = (R::ONE - heading.abs() / sixty).max(R::ZERO);
         let free_ahead = free[AHEAD];
-        let v = (self.gains.k_v * dist)
+        let mut v = (self.gains.k_v * dist)
             .min(self.lim.vel_max_m_s)
             .min(self.speed_cap_m_s(free_ahead))
             * align;
+        // A rectangle with something within its corners' circle drives (forward along a
+        // free heading, or back) but does not turn in place.
+        let mut w = if turn_blocked && v <= R::ZERO {
+            R::ZERO
+        } else {
+            w
+        };
+        // Boxed in (nothing open ahead for a while, as in a ring of robots that all came
+        // to the centre at once, or a rectangle that may not turn): back away slowly
+        // while there is room behind, then look again.
+        let boxed = (choice.is_none() && !goal_behind) || (turn_blocked && v <= R::ZERO);
+        self.blocked_since_ms = match (boxed, self.blocked_since_ms) {
+            (false, _) => None,
+            (true, None) => Some(now),
+            (true, since_ms) => since_ms,
+        };
+        if let Some(t) = self.blocked_since_ms
+            && since(now, t) > self.cfg.back_after_ms
+            && self.back_until_ms.is_none()
+        {
+            self.back_until_ms = Some(now.wrapping_add(self.cfg.back_ms));
+        }
+        if let Some(until) = self.back_until_ms {
+            if since(until, now) <= self.cfg.back_ms && free_back > R::ZERO {
+                v = -self.cfg.back_vel_m_s.min(self.speed_cap_m_s(free_back));
+                w = R::ZERO;
+            } else {
+                self.back_until_ms = None;
+                self.blocked_since_ms = None;
+            }
+        }
         let avoiding = self.follow.is_some()
             || choice.is_none()
             || (heading - bearing).abs() > R::from_milli(175);
         NavOutput {
             cmd: Twist {
-                vel_m_s: v.max(R::ZERO),
+                vel_m_s: v,
                 rot_vel_rad_s: w,
             },
             heading_rad: heading,
