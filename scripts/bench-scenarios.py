@@ -34,6 +34,11 @@ def write(name, desc, robots, obstacles=(), radio_range=10.0):
         f.write("\n".join(lines))
 
 
+def box(x0, y0, x1, y1):
+    """The four walls of a rectangle."""
+    return [((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))]
+
+
 def robot(i, x, y, deg, gx, gy, model="p3dx-sh"):
     return {"id": i, "start": [x, y, deg], "goal": [gx, gy], "model": model}
 
@@ -59,17 +64,20 @@ write("cross", "two groups of 4 (P3-DX and P3-AT) cross at right angles", sorted
 
 # door: a wall along x = 0 with a doorway of width W at y = 0; robots swap sides.
 for w in [1.0, 1.5]:
-    walls = [((0, -5), (0, -w / 2)), ((0, w / 2), (0, 5))]
-    write(f"door-{w:.1f}-2", f"two P3-DX swap through a {w} m doorway",
+    # The wall spans a closed 10 m room: the doorway is the only way across.
+    walls = [((0, -5), (0, -w / 2)), ((0, w / 2), (0, 5))] + box(-5, -5, 5, 5)
+    write(f"door-{w:.1f}-2", f"two P3-DX swap through a {w} m doorway in a wall across a closed room",
           [robot(1, -3, 0, 0, 3, 0), robot(2, 3, 0, 180, -3, 0)], walls)
     at = "p3at-sh" if w >= 1.5 else "p3dx-sh"
-    write(f"door-{w:.1f}-4", f"four robots swap through a {w} m doorway",
+    write(f"door-{w:.1f}-4", f"four robots swap through a {w} m doorway in a wall across a closed room",
           [robot(1, -3, 0.8, 0, 3, 0.8), robot(2, -3, -0.8, 0, 3, -0.8, at),
            robot(3, 3, 0.8, 180, -3, 0.8, at), robot(4, 3, -0.8, 180, -3, -0.8)], walls)
 
 # corridor: 1.5 m wide, 8 m long; two robots enter from each end (one P3-AT each side).
+# Two blocks meet the outer walls above and below it: the corridor is the only way across.
 walls = [((-4, -0.75), (4, -0.75)), ((-4, 0.75), (4, 0.75)),
-         ((-4, 0.75), (-4, 4)), ((-4, -0.75), (-4, -4)), ((4, 0.75), (4, 4)), ((4, -0.75), (4, -4))]
+         ((-4, 0.75), (-4, 3)), ((-4, -0.75), (-4, -3)), ((4, 0.75), (4, 3)), ((4, -0.75), (4, -3))] \
+    + box(-8, -3, 8, 3)
 write("corridor", "a 1.5 m x 8 m corridor between walls, two robots entering from each end",
       [robot(1, -5.2, 0, 0, 6.6, 0), robot(2, -6.6, 0, 0, 5.2, 0, "p3at-sh"),
        robot(3, 5.2, 0, 180, -6.6, 0), robot(4, 6.6, 0, 180, -5.2, 0, "p3at-sh")], walls)

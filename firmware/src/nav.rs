@@ -84,13 +84,14 @@ pub struct NavConfig<R> {
     pub stuck_ms: u32,
     /// Follow the boundary at most this long, ms.
     pub follow_ms: u32,
-    /// The most the goal's bearing leans right with obstacles near the path ahead, rad
+    /// The most the goal's bearing leans right with an obstacle closing in ahead, rad
     /// (a symmetric crowd then turns into a roundabout instead of a knot).
     pub crowd_bias_rad: R,
-    /// Obstacles count as near the path within this distance ahead ...
+    /// An obstacle closing in counts within this range ...
     pub crowd_ahead_m: R,
-    /// ... and this far to either side of it.
-    pub crowd_side_m: R,
+    /// ... when its echo comes nearer faster than the robot's own motion explains, by at
+    /// least this, m/s.
+    pub closing_m_s: R,
     /// Nothing open this long: back away, ms.
     pub back_after_ms: u32,
     /// Backing speed, m/s, and for how long at a time, ms.
@@ -118,7 +119,7 @@ impl<R: Real> NavConfig<R> {
             follow_ms: 60_000,
             crowd_bias_rad: R::from_milli(500),
             crowd_ahead_m: R::from_milli(2000),
-            crowd_side_m: R::from_milli(1000),
+            closing_m_s: R::from_milli(150),
             back_after_ms: 3000,
             back_vel_m_s: R::from_milli(100),
             back_ms: 1500,
@@ -137,6 +138,8 @@ pub struct NavInput<R> {
     pub range_m: [Option<R>; 16],
     /// The discs whose reading is new this tick (bit `n`: disc `n`).
     pub fresh: u16,
+    /// The robot's forward speed, m/s (measured).
+    pub vel_m_s: R,
     /// The time, ms (wrapping).
     pub now_ms: u32,
 }
@@ -211,6 +214,10 @@ pub struct Navigator<R> {
     best_dist_m: Option<R>,
     best_at_ms: u32,
     follow: Option<Follow<R>>,
+    /// Each disc's last new reading (range, ms), and whether it came from an obstacle
+    /// closing in.
+    last_echo: [Option<(R, u32)>; 16],
+    closing: [bool; 16],
     /// Since when nothing has been open ahead.
     blocked_since_ms: Option<u32>,
     /// Backing away until then.
@@ -282,6 +289,8 @@ impl<R: Real> Navigator<R> {
             best_dist_m: None,
             best_at_ms: 0,
             follow: None,
+            last_echo: [None; 16],
+            closing: [false; 16],
             blocked_since_ms: None,
             back_until_ms: None,
         }
@@ -354,6 +363,24 @@ impl<R: Real> Navigator<R> {
             let (Some(r), Some(d)) = (input.range_m[i], self.discs.get(i).copied()) else {
                 continue;
             };
+            // Closing in: the range fell by more than the robot's own motion along the
+            // beam explains (a standing obstacle's falls by at most v cos θ dt). A fall
+            // faster than 1.5 m/s is another object entering the cone, not motion.
+            let last = self.last_echo.get_mut(i);
+            let closing = match last.as_deref().copied().flatten() {
+                Some((r0, t0)) if since(now, t0) <= 1000 && r < look && r0 < look => {
+                    let dt = R::from_milli(since(now, t0) as i32);
+                    let excess = (r - r0) + input.vel_m_s * d.cos * dt;
+                    excess < -(self.cfg.closing_m_s * dt) && excess > -(R::from_milli(1500) * dt)
+                }
+                _ => false,
+            };
+            if let Some(l) = last {
+                *l = Some((r, now));
+            }
+            if let Some(c) = self.closing.get_mut(i) {
+                *c = closing;
+            }
             let through = r.min(look) - clear_short;
             for p in pts.iter_mut() {
                 if p.2 >= MEMORY_LEN {
@@ -388,16 +415,25 @@ impl<R: Real> Navigator<R> {
         let (gx, gy) = (input.goal.x_m - pose.x_m, input.goal.y_m - pose.y_m);
         let dist = gx.hypot(gy);
         let bearing = (gy.atan2(gx) - pose.th_rad).wrap_angle();
-        // Free length along each heading, and straight back; how near the nearest
-        // obstacle comes to the path ahead (1 at the body, 0 at the crowd window's end,
-        // only nearer than the goal).
+        // Free length along each heading, and straight back.
         let mut free = [look; DIRECTIONS];
         let mut free_back = look;
-        let mut crowd = R::ZERO;
         let mut turn_blocked = false;
         let reach = self.turn_reach_m;
+        // How near an obstacle closing in comes, on a disc facing forward, nearer than
+        // the goal: 1 at the body, 0 at the crowd range.
         let crowd_reach = self.cfg.crowd_ahead_m.min(dist);
         let inv_crowd = R::ONE / self.cfg.crowd_ahead_m;
+        let mut crowd = R::ZERO;
+        for ((&closing, echo), d) in self.closing.iter().zip(&self.last_echo).zip(&self.discs) {
+            if let (true, Some((r, t))) = (closing, echo)
+                && since(now, *t) <= 1000
+                && d.cos > R::ZERO
+                && *r < crowd_reach
+            {
+                crowd = crowd.max(R::ONE - *r * inv_crowd);
+            }
+        }
         let (hw, front) = (self.half_width_m, self.front_m);
         for p in &pts {
             // A point more than a half-width behind the robot is farther than that from
@@ -410,11 +446,13 @@ impl<R: Real> Navigator<R> {
             if px.abs() < reach && py.abs() < reach && px * px + py * py < reach * reach {
                 turn_blocked = true;
             }
+            // Beside the robot and near (a neighbour closing in from the side, as in a
+            // ring that tightens: too slow for the closing test).
+            if px > -R::from_milli(200) && px < R::ONE && py.abs() > hw && py.abs() < R::ONE {
+                crowd = crowd.max(R::ONE - py.abs());
+            }
             if px < R::ZERO && py.abs() < hw {
                 free_back = free_back.min((-px - self.rear_m).max(R::ZERO));
-            }
-            if px > R::ZERO && px < crowd_reach && py.abs() < self.cfg.crowd_side_m {
-                crowd = crowd.max(R::ONE - px * inv_crowd);
             }
             if px < -(hw + R::from_milli(1)) {
                 continue;
@@ -441,7 +479,7 @@ impl<R: Real> Navigator<R> {
                 self.best_at_ms = now;
             }
         }
-        // With obstacles near the path, steer for a bearing leaned right (keep right).
+        // With an obstacle closing in, steer for a bearing leaned right (keep right).
         let steer = bearing - self.cfg.crowd_bias_rad * crowd;
         let nearest_goal = self.nearest(steer);
         // The goal is behind (beyond 100°): turn toward it first.

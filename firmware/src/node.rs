@@ -813,6 +813,7 @@ impl<R: Real> Node<R> {
                 goal,
                 range_m: ranges,
                 fresh,
+                vel_m_s: vel,
                 now_ms: now.as_millis() as u32,
             });
             self.last_nav = Some(out);
