@@ -13,7 +13,7 @@ command -v defmt-print >/dev/null || { echo "defmt-print is required (cargo inst
 file=firmware/board-qemu/budgets.txt
 tmp=$(mktemp -d)
 out="$tmp/budgets.txt"
-echo "# measured by scripts/budgets.sh; goals: 32 KiB flash / 8 KiB RAM (M0), <= 8000 insns/tick (M0), <= 3000 (M4F)" > "$out"
+echo "# measured by scripts/budgets.sh; goals: 32 KiB flash / 8 KiB RAM (M0), <= 8000 insns/tick (M0), <= 3000 (M4F); nav <= 20000 (M4F)" > "$out"
 # flash (text + rodata + vector table + boot blocks + data) and static RAM (data + bss) of an ELF.
 sizes() {
   "$bin/llvm-size" -A "$1" | awk '
@@ -26,11 +26,17 @@ panics() {
   scripts/panic-sites.sh "$1" | sed 's/^/  /' >&2
   "$bin/llvm-nm" --defined-only -C "$1" | grep -c ' core::panicking::' || true
 }
+# Each target with the paper controller (keys "$target ...") and with nav ("$target-nav ...";
+# tick_bench built with the board's `nav` feature). Every SIP of the bench carries all 16
+# discs, so nav remembers 16 new readings a tick (a simulated robot gets about 5).
 for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
-  (cd firmware/board-qemu && cargo build --release -q --bin tick_bench --target "$target" --target-dir target)
+ for ctl in paper nav; do
+  key=$target; features=()
+  [ "$ctl" = nav ] && { key=$target-nav; features=(--features nav); }
+  (cd firmware/board-qemu && cargo build --release -q --bin tick_bench --target "$target" --target-dir target "${features[@]}")
   elf=firmware/board-qemu/target/$target/release/tick_bench
   read -r flash ram <<<"$(sizes "$elf")"
-  log="$tmp/$target.log"
+  log="$tmp/$key.log"
   report=$(timeout 120 qemu-system-arm -machine mps2-an386 -nographic -monitor none \
     -semihosting-config enable=on,target=native -serial null -d exec,nochain,in_asm -D "$log" -kernel "$elf" \
     | defmt-print -e "$elf")
@@ -39,17 +45,18 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
   start=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_start"{print $1}')
   stop=$("$bin/llvm-nm" "$elf" | awk '$3=="bench_stop"{print $1}')
   read -r windows lo hi mean <<<"$(python3 scripts/count-insns.py "$log" "$start" "$stop")"
-  n_panics=$(panics "$elf" "$target tick_bench")
+  n_panics=$(panics "$elf" "$key tick_bench")
   {
-    echo "$target flash_bytes $flash"
-    echo "$target ram_static_bytes $ram"
-    echo "$target stack_used_bytes $stack"
-    echo "$target stack_tick_bytes $stack_tick"
-    echo "$target insns_per_tick_mean $mean"
-    echo "$target insns_per_tick_max $hi"
-    echo "$target panic_symbols $n_panics"
+    echo "$key flash_bytes $flash"
+    echo "$key ram_static_bytes $ram"
+    echo "$key stack_used_bytes $stack"
+    echo "$key stack_tick_bytes $stack_tick"
+    echo "$key insns_per_tick_mean $mean"
+    echo "$key insns_per_tick_max $hi"
+    echo "$key panic_symbols $n_panics"
   } >> "$out"
   rm -f "$log"
+ done
 done
 # The board binaries themselves (release): flash, static RAM, panic entries left.
 (cd firmware/board-qemu && cargo build --release -q --bin board-qemu --target-dir target)

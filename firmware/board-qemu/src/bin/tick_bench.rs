@@ -82,6 +82,10 @@ fn main() -> ! {
         x_mm: 20_000,
         y_mm: 300,
     });
+    #[cfg(feature = "nav")]
+    {
+        cfg.controller = firmware::node::Controller::Nav;
+    }
     let mut node: Node<Num> = Node::new(cfg);
     let mut out = [0u8; 256];
     let mut pkt = [0u8; 200];
