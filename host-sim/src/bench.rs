@@ -118,6 +118,8 @@ pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
             "swap-2",
             "swap-4",
             "swap-8",
+            "swap-16",
+            "swap-32",
             "cross",
             "door-1.5-2",
             "corridor",

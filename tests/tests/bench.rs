@@ -22,13 +22,16 @@ fn row<'a>(rows: &'a [FamilyRow], family: &str, noisy: bool, controller: &str) -
 fn quick_suite_thresholds() {
     let rows = rows();
     let table = bench::markdown(&rows);
-    // nav, clean: every robot arrives without a contact in the swaps of 2 to 8 (exact
-    // symmetry, no noise: the keep-right rule breaks it), the crossing, the 1.5 m door,
-    // the U trap, the paper's case 1 and 3, and the random rooms of 6.
+    // nav, clean: every robot arrives without a contact in the swaps of 2 to 32 (exact
+    // symmetry, no noise: the keep-right rule breaks it, and a ring that tightens leans
+    // everyone right into a roundabout), the crossing, the 1.5 m door, the U trap, the
+    // paper's case 1 and 3, and the random rooms of 6.
     for family in [
         "swap-2",
         "swap-4",
         "swap-8",
+        "swap-16",
+        "swap-32",
         "cross",
         "door-1.5-2",
         "trap-u",
