@@ -15,17 +15,33 @@
 //!
 //! **Search.** For each of [`DIRECTIONS`] headings from −90° to +90° around the robot's
 //! own, the free length is how far the body (its half-width and front reach plus
-//! [`NavConfig::margin_m`]) could drive straight before a memory point enters it. A
-//! heading is *open* when its free length reaches the goal or [`NavConfig::open_m`].
-//! The robot steers for the open heading nearest the goal's bearing; headings to the
-//! left of the goal cost [`NavConfig::keep_right_rad`] more, so two robots meeting head
-//! on (or a ring of them) all pass keeping right, with no randomness and no radio; the
-//! held heading costs a little less, so it does not dither. With no open heading it
-//! turns in place toward the freest side (held until something opens). The speed is
-//! capped so the robot can always stop within the free length straight ahead (latency,
-//! braking and a closing factor for obstacles that move toward it), and falls to zero
-//! for headings more than 60° off: it then turns in place.
+//! [`NavConfig::margin_m`]) could drive straight before a memory point enters it. Each
+//! heading costs its turn away from the goal's bearing, plus [`NavConfig::shortfall_rad`]
+//! in proportion to how far its free length falls short of the goal or of
+//! [`NavConfig::open_m`] (graded, as a corridor's walls put echoes ahead that a yes/no
+//! test flickers on); headings with less than [`NavConfig::admit_m`] are not considered.
+//! The robot steers for the cheapest; the held heading costs a little less, so it does
+//! not dither. With none it turns in place toward the freer side (held until one opens).
+//! The speed is capped so the robot can always stop within the free length straight
+//! ahead (latency, braking and a closing factor), and falls to zero for headings more
+//! than 60° off: it then turns in place.
 //!
+//! **Keep right.** Headings left of the goal cost [`NavConfig::keep_right_rad`] more,
+//! so two robots meeting head on pass each other on the left, with no randomness and
+//! no radio. In a crowd the goal's bearing itself leans right, by up to
+//! [`NavConfig::crowd_bias_rad`], as near as an obstacle closing in comes: an echo
+//! whose range fell faster than the robot's own motion along the beam explains (by
+//! [`NavConfig::closing_m_s`]), or a point beside the robot within a metre (a ring of
+//! robots that tightens closes too slowly for the first test). An exactly symmetric
+//! crowd then turns into a roundabout instead of a knot; a wall ahead, which does not
+//! close in, does not lean the robot off a doorway's line.
+//!
+//! **Boxed in.** With nothing open ahead for [`NavConfig::back_after_ms`] the robot
+//! backs away at [`NavConfig::back_vel_m_s`] for [`NavConfig::back_ms`] while the
+//! straight line behind it is free, then looks again. A rectangular body (the P3-AT)
+//! does not turn in place with anything inside the circle its corners sweep; it drives,
+//! or backs away.
+
 //! **Traps.** Without [`NavConfig::progress_m`] of progress toward the goal for
 //! [`NavConfig::stuck_ms`], the robot follows the boundary with the obstacle on its left
 //! (the same hand the keep-right rule uses): it steers for the leftmost open heading.
