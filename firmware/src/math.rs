@@ -78,6 +78,19 @@ pub trait Real:
         }
         a
     }
+    /// `a·b + c·d`: for [`Fx`] each product rounded as `*` rounds it and the sum
+    /// saturated once (the same value as `a * b + c * d` whenever both products are in
+    /// range), for the dot products of the navigator's inner loops.
+    #[inline]
+    fn dot(a: Self, b: Self, c: Self, d: Self) -> Self {
+        a * b + c * d
+    }
+    /// `a·b − c·d`, as [`Self::dot`] (not `dot` with a factor negated: a product's
+    /// rounding is not symmetric about zero).
+    #[inline]
+    fn cross(a: Self, b: Self, c: Self, d: Self) -> Self {
+        a * b - c * d
+    }
     /// `a + (b - a) t`.
     fn lerp(a: Self, b: Self, t: Self) -> Self {
         a + (b - a) * t
@@ -519,6 +532,30 @@ impl Real for Fx {
     const ONE: Fx = Fx(1 << FRAC);
     const PI: Fx = Fx(PI_BITS as i32);
     #[cfg_attr(target_pointer_width = "64", inline)]
+    fn dot(a: Fx, b: Fx, c: Fx, d: Fx) -> Fx {
+        #[cfg(target_pointer_width = "64")]
+        {
+            let p = |x: Fx, y: Fx| (i64::from(x.0) * i64::from(y.0) + 0x8000) >> FRAC;
+            sat(p(a, b) + p(c, d))
+        }
+        #[cfg(not(target_pointer_width = "64"))]
+        {
+            sat(mul_halves(a.0, b.0) + mul_halves(c.0, d.0))
+        }
+    }
+    #[cfg_attr(target_pointer_width = "64", inline)]
+    fn cross(a: Fx, b: Fx, c: Fx, d: Fx) -> Fx {
+        #[cfg(target_pointer_width = "64")]
+        {
+            let p = |x: Fx, y: Fx| (i64::from(x.0) * i64::from(y.0) + 0x8000) >> FRAC;
+            sat(p(a, b) - p(c, d))
+        }
+        #[cfg(not(target_pointer_width = "64"))]
+        {
+            sat(mul_halves(a.0, b.0) - mul_halves(c.0, d.0))
+        }
+    }
+    #[cfg_attr(target_pointer_width = "64", inline)]
     fn from_milli(v: i32) -> Fx {
         // v × 65.536 by multiply and shift (2^32 / 1000 = 4294967.296): no 64-bit
         // division, which a Cortex-M0 does in software. Within half an LSB of exact for
@@ -945,5 +982,39 @@ mod test {
         assert_eq!(fx(4.0).wrap_angle().to_milli(), (4000 - 6283));
         assert_eq!(Fx::PI.wrap_angle(), Fx::PI);
         assert_eq!((-Fx::PI).wrap_angle().to_milli().abs(), 3142);
+    }
+
+    #[test]
+    fn dot_and_cross_are_the_plain_expressions_in_range() {
+        // Bit patterns that round both ways, ties (an odd product of halves) and signs.
+        let vals: [i32; 12] = [
+            0, 1, -1, 0x8000, -0x8000, 0x1_8001, -0x1_7FFF, 196_608, -327_680, 65_535, -65_536,
+            12_345,
+        ];
+        for &a in &vals {
+            for &b in &vals {
+                for &c in &vals {
+                    for &d in &vals {
+                        let (a, b, c, d) = (Fx(a), Fx(b), Fx(c), Fx(d));
+                        assert_eq!(
+                            Fx::dot(a, b, c, d),
+                            a * b + c * d,
+                            "{a:?} {b:?} {c:?} {d:?}"
+                        );
+                        assert_eq!(
+                            Fx::cross(a, b, c, d),
+                            a * b - c * d,
+                            "{a:?} {b:?} {c:?} {d:?}"
+                        );
+                        assert_eq!(
+                            mul_halves(a.0, b.0),
+                            (i64::from(a.0) * i64::from(b.0) + 0x8000) >> FRAC
+                        );
+                    }
+                }
+            }
+        }
+        assert_eq!(Real::dot(1.5f32, 2.0, -0.5, 4.0), 1.0);
+        assert_eq!(Real::cross(1.5f32, 2.0, -0.5, 4.0), 5.0);
     }
 }

@@ -364,7 +364,7 @@ impl<R: Real> Navigator<R> {
                 continue;
             }
             // (The memory has no more points than this holds.)
-            let _ = pts.push((c * dx + s * dy, c * dy - s * dx, k));
+            let _ = pts.push((R::dot(c, dx, s, dy), R::cross(c, dy, s, dx), k));
         }
         // New readings: forget what a beam sees through, remember what it echoes from.
         // A beam echoes from the nearest surface in its cone: nothing is nearer anywhere
@@ -403,11 +403,11 @@ impl<R: Real> Navigator<R> {
                     continue;
                 }
                 let (qx, qy) = (p.0 - d.x, p.1 - d.y);
-                let along = qx * d.cos + qy * d.sin;
+                let along = R::dot(qx, d.cos, qy, d.sin);
                 if along <= R::ZERO || along >= through {
                     continue;
                 }
-                let lat = (qy * d.cos - qx * d.sin).abs();
+                let lat = R::cross(qy, d.cos, qx, d.sin).abs();
                 if lat < along * cone {
                     if let Some(m) = self.memory.get_mut(p.2) {
                         m.live = false;
@@ -473,13 +473,15 @@ impl<R: Real> Navigator<R> {
             if px < -(hw + R::from_milli(1)) {
                 continue;
             }
+            // (Every product here is of a point within the look box and a unit vector:
+            // in range, so `dot` and `cross` give what `*`, `+` and `-` would.)
             for (f, &(dc, ds)) in free.iter_mut().zip(&self.dirs) {
-                let hit = px * dc + py * ds - front;
+                let hit = R::dot(px, dc, py, ds) - front;
                 // Only a point nearer than the free length so far can shorten it.
                 if hit >= *f || hit + front <= R::ZERO {
                     continue;
                 }
-                if (py * dc - px * ds).abs() < hw {
+                if R::cross(py, dc, px, ds).abs() < hw {
                     *f = hit.max(R::ZERO);
                 }
             }
