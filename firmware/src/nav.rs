@@ -200,6 +200,15 @@ struct Disc<R> {
     put_sin: R,
 }
 
+/// A disc's last new reading.
+#[derive(Debug, Clone, Copy)]
+struct Echo<R> {
+    range_m: R,
+    at_ms: u32,
+    /// From an obstacle closing in.
+    closing: bool,
+}
+
 /// Boundary following, while on.
 #[derive(Debug, Clone, Copy)]
 struct Follow<R> {
@@ -230,10 +239,8 @@ pub struct Navigator<R> {
     best_dist_m: Option<R>,
     best_at_ms: u32,
     follow: Option<Follow<R>>,
-    /// Each disc's last new reading (range, ms), and whether it came from an obstacle
-    /// closing in.
-    last_echo: [Option<(R, u32)>; 16],
-    closing: [bool; 16],
+    /// Each disc's last new reading.
+    last_echo: [Option<Echo<R>>; 16],
     /// Since when nothing has been open ahead.
     blocked_since_ms: Option<u32>,
     /// Backing away until then.
@@ -306,7 +313,6 @@ impl<R: Real> Navigator<R> {
             best_at_ms: 0,
             follow: None,
             last_echo: [None; 16],
-            closing: [false; 16],
             blocked_since_ms: None,
             back_until_ms: None,
         }
@@ -382,20 +388,20 @@ impl<R: Real> Navigator<R> {
             // Closing in: the range fell by more than the robot's own motion along the
             // beam explains (a standing obstacle's falls by at most v cos θ dt). A fall
             // faster than 1.5 m/s is another object entering the cone, not motion.
-            let last = self.last_echo.get_mut(i);
-            let closing = match last.as_deref().copied().flatten() {
-                Some((r0, t0)) if since(now, t0) <= 1000 && r < look && r0 < look => {
-                    let dt = R::from_milli(since(now, t0) as i32);
-                    let excess = (r - r0) + input.vel_m_s * d.cos * dt;
+            let closing = match self.last_echo.get(i).copied().flatten() {
+                Some(e) if since(now, e.at_ms) <= 1000 && r < look && e.range_m < look => {
+                    let dt = R::from_milli(since(now, e.at_ms) as i32);
+                    let excess = (r - e.range_m) + input.vel_m_s * d.cos * dt;
                     excess < -(self.cfg.closing_m_s * dt) && excess > -(R::from_milli(1500) * dt)
                 }
                 _ => false,
             };
-            if let Some(l) = last {
-                *l = Some((r, now));
-            }
-            if let Some(c) = self.closing.get_mut(i) {
-                *c = closing;
+            if let Some(e) = self.last_echo.get_mut(i) {
+                *e = Some(Echo {
+                    range_m: r,
+                    at_ms: now,
+                    closing,
+                });
             }
             let through = r.min(look) - clear_short;
             for p in pts.iter_mut() {
@@ -441,13 +447,14 @@ impl<R: Real> Navigator<R> {
         let crowd_reach = self.cfg.crowd_ahead_m.min(dist);
         let inv_crowd = R::ONE / self.cfg.crowd_ahead_m;
         let mut crowd = R::ZERO;
-        for ((&closing, echo), d) in self.closing.iter().zip(&self.last_echo).zip(&self.discs) {
-            if let (true, Some((r, t))) = (closing, echo)
-                && since(now, *t) <= 1000
+        for (echo, d) in self.last_echo.iter().zip(&self.discs) {
+            if let Some(e) = echo
+                && e.closing
+                && since(now, e.at_ms) <= 1000
                 && d.cos > R::ZERO
-                && *r < crowd_reach
+                && e.range_m < crowd_reach
             {
-                crowd = crowd.max(R::ONE - *r * inv_crowd);
+                crowd = crowd.max(R::ONE - e.range_m * inv_crowd);
             }
         }
         let (hw, front) = (self.half_width_m, self.front_m);
