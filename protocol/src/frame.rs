@@ -79,7 +79,7 @@ impl Header {
     }
 
     /// The (epoch, seq) pair as one number ordered like time.
-    const fn counter(&self) -> u64 {
+    pub const fn counter(&self) -> u64 {
         ((self.epoch as u64) << 32) | self.seq as u64
     }
 }
@@ -333,6 +333,72 @@ impl Endpoint {
     }
 }
 
+impl Endpoint {
+    /// Check and decode a frame whose message only matters if it is the sender's latest
+    /// (a [`crate::NeighbourState`] from a robot outside the mission): no replay window,
+    /// which holds [`MAX_PEERS`] senders; the caller keeps each sender's last
+    /// [`Header::counter`] and refuses any frame not newer, so a replay is refused too.
+    ///
+    /// `wanted` sees the claimed header and the decoded message before the MAC is
+    /// computed (a robot too far away to matter costs no MAC); as with
+    /// [`Self::open_from`], an unchecked claim can only make the receiver drop a frame.
+    /// Frames from this endpoint's own id are refused as replays.
+    pub fn open_latest(
+        &mut self,
+        frame: &[u8],
+        wanted: impl FnOnce(&Header, &Message) -> bool,
+    ) -> Result<(Header, Message)> {
+        let (header, msg, signed, carried) = parse_unchecked(frame)?;
+        if header.sender == self.sender {
+            return Err(Error::Replayed);
+        }
+        if !wanted(&header, &msg) {
+            return Err(Error::Unwanted);
+        }
+        if !self
+            .keyed
+            .tag(signed)
+            .is_some_and(|t| tags_equal(&t, carried))
+        {
+            return Err(Error::BadTag);
+        }
+        Ok((header, msg))
+    }
+}
+
+/// Length, CRC, version, kind and payload of a frame, not its tag: the header, the
+/// message, the signed bytes and the tag carried.
+fn parse_unchecked(frame: &[u8]) -> Result<(Header, Message, &[u8], &[u8])> {
+    if frame.len() < MIN_FRAME_LEN {
+        return Err(Error::Truncated);
+    }
+    if frame.len() > MAX_FRAME_LEN {
+        return Err(Error::Oversized);
+    }
+    let (body, crc) = frame.split_at(frame.len() - CRC_LEN);
+    if crc16(body) != u16::from_le_bytes([crc[0], crc[1]]) {
+        return Err(Error::BadIntegrity);
+    }
+    if body[0] != PROTOCOL_VERSION {
+        return Err(Error::UnknownVersion);
+    }
+    let (signed, carried) = body.split_at(body.len() - TAG_LEN);
+    let kind = Kind::from_u8(signed[1]).ok_or(Error::UnknownKind)?;
+    let header = header_of(signed, kind);
+    let msg = decode_payload(kind, &signed[HEADER_LEN..])?;
+    Ok((header, msg, signed, carried))
+}
+
+fn header_of(signed: &[u8], kind: Kind) -> Header {
+    Header {
+        version: signed[0],
+        kind,
+        sender: signed[2],
+        epoch: u16::from_le_bytes([signed[3], signed[4]]),
+        seq: u32::from_le_bytes([signed[5], signed[6], signed[7], signed[8]]),
+    }
+}
+
 /// Seal a message with an explicit header (tests, golden vectors).
 pub fn seal_with(key: &Key, header: &Header, msg: &Message, out: &mut [u8]) -> Result<usize> {
     seal_keyed(&Keyed::new(key), header, msg, out)
@@ -392,13 +458,7 @@ fn open_keyed(
         return Err(Error::BadTag);
     }
     let kind = Kind::from_u8(signed[1]).ok_or(Error::UnknownKind)?;
-    let header = Header {
-        version: signed[0],
-        kind,
-        sender: signed[2],
-        epoch: u16::from_le_bytes([signed[3], signed[4]]),
-        seq: u32::from_le_bytes([signed[5], signed[6], signed[7], signed[8]]),
-    };
+    let header = header_of(signed, kind);
     let payload = &signed[HEADER_LEN..];
     let msg = decode_payload(kind, payload)?;
     Ok((header, msg))
@@ -516,6 +576,41 @@ mod test {
         let crc = crc16(&buf[..n - CRC_LEN]).to_le_bytes();
         buf[n - CRC_LEN..n].copy_from_slice(&crc);
         assert_eq!(b.open_from(&buf[..n], |_| true), Err(Error::BadTag));
+    }
+
+    #[test]
+    fn open_latest_checks_the_tag_after_wanted_and_keeps_no_window() {
+        let key = Key([7; 32]);
+        let msg = Message::FleetCommand(crate::FleetCommand::StopAll);
+        let (mut a, mut b) = (Endpoint::new(key.clone(), 3, 0), Endpoint::new(key, 5, 0));
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = a.seal(&msg, &mut buf).unwrap();
+        let mut seen = None;
+        let got = b.open_latest(&buf[..n], |h, m| {
+            seen = Some((h.sender, h.counter(), *m));
+            false
+        });
+        assert_eq!(got, Err(Error::Unwanted));
+        assert_eq!(seen, Some((3, 0, msg)));
+        // No window: the same frame opens twice (the caller refuses what is not newer).
+        for _ in 0..2 {
+            let (h, m) = b.open_latest(&buf[..n], |_, _| true).unwrap();
+            assert_eq!((h.sender, h.counter(), m), (3, 0, msg));
+        }
+        // Nor is it the replay window's: open_from still takes it once.
+        b.open_from(&buf[..n], |_| true).unwrap();
+        // A forged tag (CRC fixed up) is refused, after `wanted`.
+        buf[n - CRC_LEN - 1] ^= 1;
+        let crc = crc16(&buf[..n - CRC_LEN]).to_le_bytes();
+        buf[n - CRC_LEN..n].copy_from_slice(&crc);
+        assert_eq!(b.open_latest(&buf[..n], |_, _| true), Err(Error::BadTag));
+        // Our own frames are refused.
+        let n = b.seal(&msg, &mut buf).unwrap();
+        assert_eq!(b.open_latest(&buf[..n], |_, _| true), Err(Error::Replayed));
+        // Damage is an integrity error, never a panic, at every length.
+        for len in 0..n {
+            assert!(b.open_latest(&buf[..len], |_, _| true).is_err());
+        }
     }
 
     #[test]
