@@ -20,8 +20,9 @@
 //! * [`control`]: the P go-to-goal law, rate limits, arrival, hand-position control.
 //! * [`avoid`]: sonar perception, safety regions and the fuzzy rule table with NewWay
 //!   (the `paper` controller).
-//! * [`nav`]: the default controller: an obstacle memory, a polar search over free
-//!   corridors, keep-right, boundary following.
+//! * [`nav`]: the `nav` controller: an obstacle memory, a polar search over free
+//!   corridors, keep-right, boundary following, robots heard on the radio.
+//! * [`traffic`]: the nearest robots heard on the radio, for `nav`.
 //! * [`math`]: the [`math::Real`] trait, in `f32` and Q16.16 fixed point ([`math::Fx`]);
 //!   the only place with transcendental functions.
 //! * [`node`]: one robot's whole brain, the only thing a board or host-sim calls.
@@ -45,4 +46,5 @@ pub mod nav;
 pub mod node;
 pub mod odometry;
 pub mod time;
+pub mod traffic;
 pub mod wire;

@@ -69,6 +69,16 @@ const DIRECTION_MRAD: [i32; DIRECTIONS] = [
 ];
 /// The index of straight ahead.
 const AHEAD: usize = 6;
+/// Memory points nearer each other than this, mm, are taken to lie on one surface.
+const SURFACE_M: i32 = 400;
+/// A robot heard on the radio is taken as a disc this big, mm: the largest Pioneer's
+/// half-length, and the disagreement of two robots' odometry frames.
+const NEIGHBOUR_R_MM: i32 = 300;
+/// A memory point this near a robot heard on the radio, mm, may be that robot: a beam
+/// that looks through it clears it even at a grazing angle (robots move).
+const ROBOT_POINT_MM: i32 = 500;
+/// The most robots heard the navigator considers (the nearest).
+pub const NEIGHBOURS: usize = crate::traffic::TRAFFIC_LEN;
 
 /// Tuning. Distances m, times ms or s, speeds m/s.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,6 +168,21 @@ pub struct NavInput<R> {
     pub vel_m_s: R,
     /// The time, ms (wrapping).
     pub now_ms: u32,
+}
+
+/// A robot heard on the radio, as the navigator uses it: world frame, now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour<R> {
+    /// Its id (for the right of way).
+    pub id: u8,
+    /// Its centre, m (extrapolated to now).
+    pub x_m: R,
+    /// (See [`Self::x_m`].)
+    pub y_m: R,
+    /// Its velocity, m/s.
+    pub vx_m_s: R,
+    /// (See [`Self::vx_m_s`].)
+    pub vy_m_s: R,
 }
 
 /// What the navigator decided.
@@ -250,6 +275,93 @@ pub struct Navigator<R> {
 /// Milliseconds from `a` to `b` (wrapping).
 fn since(b: u32, a: u32) -> u32 {
     b.wrapping_sub(a)
+}
+
+/// The body's reach, margin included, for [`Room::obstruct`].
+struct Body<R> {
+    half_width_m: R,
+    front_m: R,
+    rear_m: R,
+    turn_reach_m: R,
+}
+
+/// What the obstacles leave: the free length along each heading and straight back, and
+/// whether anything is within the corners' circle.
+struct Room<'a, R> {
+    free: &'a mut [R; DIRECTIONS],
+    free_back: &'a mut R,
+    turn_blocked: &'a mut bool,
+}
+
+impl<R: Real> Room<'_, R> {
+    /// Shorten the free lengths by an obstacle at `(px, py)` in the robot frame: a point,
+    /// or a disc of radius `r`.
+    fn obstruct(&mut self, body: &Body<R>, dirs: &[(R, R); DIRECTIONS], px: R, py: R, r: R) {
+        let reach = body.turn_reach_m + r;
+        if body.turn_reach_m > R::ZERO
+            && px.abs() < reach
+            && py.abs() < reach
+            && px * px + py * py < reach * reach
+        {
+            *self.turn_blocked = true;
+        }
+        let (hw, front) = (body.half_width_m + r, body.front_m + r);
+        if px < R::ZERO && py.abs() < hw {
+            *self.free_back = self.free_back.min((-px - body.rear_m - r).max(R::ZERO));
+        }
+        // A point more than a half-width behind the robot is farther than that from
+        // every heading within ±90°: their rays have x ≥ 0, but for ±1571 mrad, whose
+        // cosine is −0.0002, over the few metres looked at (hence the millimetre).
+        if px < -(hw + R::from_milli(1)) {
+            return;
+        }
+        // (Every product here is of a point within the look box and a unit vector:
+        // in range, so `dot` and `cross` give what `*`, `+` and `-` would.)
+        for (f, &(dc, ds)) in self.free.iter_mut().zip(dirs) {
+            let hit = R::dot(px, dc, py, ds) - front;
+            // Only a point nearer than the free length so far can shorten it.
+            if hit >= *f || hit + front <= R::ZERO {
+                continue;
+            }
+            if R::cross(py, dc, px, ds).abs() < hw {
+                *f = hit.max(R::ZERO);
+            }
+        }
+    }
+}
+
+/// Whether a beam along `(qx, qy)` (from its disc to memory point `a`) meets the surface
+/// the point lies on at a grazing angle, within 30° of it: sonar misses such a surface
+/// (its echo glances off), so looking through there says nothing. The surface is the
+/// line to the nearest other point within [`SURFACE_M`]; a point alone (a robot, or a
+/// post) has none and is never grazed.
+fn grazing<R: Real>(pts: &[(R, R, usize)], a: usize, qx: R, qy: R) -> bool {
+    let Some(&(px, py, _)) = pts.get(a) else {
+        return false;
+    };
+    let reach = R::from_milli(SURFACE_M);
+    let mut nearest: Option<(R, R, R)> = None;
+    for (b, &(x, y, slot)) in pts.iter().enumerate() {
+        if b == a || slot >= MEMORY_LEN {
+            continue;
+        }
+        let (ux, uy) = (x - px, y - py);
+        if ux.abs() >= reach || uy.abs() >= reach {
+            continue;
+        }
+        let d2 = R::dot(ux, ux, uy, uy);
+        if d2 < reach * reach && nearest.is_none_or(|(_, _, n)| d2 < n) {
+            nearest = Some((ux, uy, d2));
+        }
+    }
+    let Some((ux, uy, u2)) = nearest else {
+        return false;
+    };
+    // sin² of the angle between beam and surface below sin² 30° = 1/4. (The beam is at
+    // most the look range long and the surface step under `SURFACE_M`: in range.)
+    let c = R::cross(qx, uy, qy, ux);
+    let q2 = R::dot(qx, qx, qy, qy);
+    c * c * R::from_int(4) < q2 * u2
 }
 
 impl<R: Real> Navigator<R> {
@@ -349,12 +461,27 @@ impl<R: Real> Navigator<R> {
         (b * ((t * t + (d + d) / b).sqrt() - t)).max(R::ZERO)
     }
 
-    /// Run one tick.
-    pub fn step(&mut self, input: &NavInput<R>) -> NavOutput<R> {
+    /// Run one tick, with the robots heard on the radio (none: sonar alone).
+    pub fn step(&mut self, input: &NavInput<R>, neighbours: &[Neighbour<R>]) -> NavOutput<R> {
         let pose = input.pose;
         let now = input.now_ms;
         let (c, s) = (pose.th_rad.cos(), pose.th_rad.sin());
         let look = self.cfg.look_m;
+        // The robots heard, in the robot frame, within the look box.
+        let mut near: Vec<Neighbour<R>, NEIGHBOURS> = Vec::new();
+        for n in neighbours {
+            let (dx, dy) = (n.x_m - pose.x_m, n.y_m - pose.y_m);
+            if dx.abs() > look || dy.abs() > look {
+                continue;
+            }
+            let _ = near.push(Neighbour {
+                id: n.id,
+                x_m: R::dot(c, dx, s, dy),
+                y_m: R::cross(c, dy, s, dx),
+                vx_m_s: R::dot(c, n.vx_m_s, s, n.vy_m_s),
+                vy_m_s: R::cross(c, n.vy_m_s, s, n.vx_m_s),
+            });
+        }
         // The memory in the robot frame: (x, y, slot); slot = MEMORY_LEN once forgotten.
         let mut pts: Vec<(R, R, usize), MEMORY_LEN> = Vec::new();
         for (k, m) in self.memory.iter_mut().enumerate() {
@@ -404,20 +531,34 @@ impl<R: Real> Navigator<R> {
                 });
             }
             let through = r.min(look) - clear_short;
-            for p in pts.iter_mut() {
-                if p.2 >= MEMORY_LEN {
+            for a in 0..pts.len() {
+                let Some(&(px, py, slot)) = pts.get(a) else {
+                    continue;
+                };
+                if slot >= MEMORY_LEN {
                     continue;
                 }
-                let (qx, qy) = (p.0 - d.x, p.1 - d.y);
+                let (qx, qy) = (px - d.x, py - d.y);
                 let along = R::dot(qx, d.cos, qy, d.sin);
                 if along <= R::ZERO || along >= through {
                     continue;
                 }
                 let lat = R::cross(qy, d.cos, qx, d.sin).abs();
-                if lat < along * cone {
-                    if let Some(m) = self.memory.get_mut(p.2) {
-                        m.live = false;
-                    }
+                if lat >= along * cone {
+                    continue;
+                }
+                let robot = near.iter().any(|n| {
+                    let (ux, uy) = ((n.x_m - px).abs(), (n.y_m - py).abs());
+                    let r = R::from_milli(ROBOT_POINT_MM);
+                    ux < r && uy < r && R::dot(ux, ux, uy, uy) < r * r
+                });
+                if !robot && grazing(&pts, a, qx, qy) {
+                    continue;
+                }
+                if let Some(m) = self.memory.get_mut(slot) {
+                    m.live = false;
+                }
+                if let Some(p) = pts.get_mut(a) {
                     p.2 = MEMORY_LEN;
                 }
             }
@@ -457,40 +598,41 @@ impl<R: Real> Navigator<R> {
                 crowd = crowd.max(R::ONE - e.range_m * inv_crowd);
             }
         }
-        let (hw, front) = (self.half_width_m, self.front_m);
+        let body = Body {
+            half_width_m: self.half_width_m,
+            front_m: self.front_m,
+            rear_m: self.rear_m,
+            turn_reach_m: reach,
+        };
+        let mut room = Room {
+            free: &mut free,
+            free_back: &mut free_back,
+            turn_blocked: &mut turn_blocked,
+        };
         for p in &pts {
-            // A point more than a half-width behind the robot is farther than that from
-            // every heading within ±90°: their rays have x ≥ 0, but for ±1571 mrad, whose
-            // cosine is −0.0002, over the few metres looked at (hence the millimetre).
             if p.2 >= MEMORY_LEN {
                 continue;
             }
             let (px, py) = (p.0, p.1);
-            if px.abs() < reach && py.abs() < reach && px * px + py * py < reach * reach {
-                turn_blocked = true;
-            }
             // Beside the robot and near (a neighbour closing in from the side, as in a
             // ring that tightens: too slow for the closing test).
-            if px > -R::from_milli(200) && px < R::ONE && py.abs() > hw && py.abs() < R::ONE {
+            if px > -R::from_milli(200)
+                && px < R::ONE
+                && py.abs() > body.half_width_m
+                && py.abs() < R::ONE
+            {
                 crowd = crowd.max(R::ONE - py.abs());
             }
-            if px < R::ZERO && py.abs() < hw {
-                free_back = free_back.min((-px - self.rear_m).max(R::ZERO));
-            }
-            if px < -(hw + R::from_milli(1)) {
-                continue;
-            }
-            // (Every product here is of a point within the look box and a unit vector:
-            // in range, so `dot` and `cross` give what `*`, `+` and `-` would.)
-            for (f, &(dc, ds)) in free.iter_mut().zip(&self.dirs) {
-                let hit = R::dot(px, dc, py, ds) - front;
-                // Only a point nearer than the free length so far can shorten it.
-                if hit >= *f || hit + front <= R::ZERO {
-                    continue;
-                }
-                if R::cross(py, dc, px, ds).abs() < hw {
-                    *f = hit.max(R::ZERO);
-                }
+            room.obstruct(&body, &self.dirs, px, py, R::ZERO);
+        }
+        // Robots heard on the radio: a disc where each is now and where it will be in
+        // half a second and a second (it may be where no echo comes from).
+        for n in &near {
+            let mut t = R::ZERO;
+            for _ in 0..3 {
+                let (px, py) = (n.x_m + n.vx_m_s * t, n.y_m + n.vy_m_s * t);
+                room.obstruct(&body, &self.dirs, px, py, R::from_milli(NEIGHBOUR_R_MM));
+                t = t + R::from_milli(500);
             }
         }
         let memory_points = pts.iter().filter(|p| p.2 < MEMORY_LEN).count() as u8;

@@ -14,6 +14,7 @@
 //! consensus (eq. 1 on hand points, eq. 5 to wheel commands) from neighbour-state
 //! messages instead of driving to agreed goals.
 
+use heapless::Vec;
 use protocol::{
     Endpoint, FleetCommand, Key, MAX_ROBOTS, Message, Mission, NeighbourState, OPERATOR_ID, Phase,
     PointMm, PointUm,
@@ -28,8 +29,9 @@ use crate::control::{
 use crate::link::{Link, LinkConfig, Motion};
 use crate::math::Real;
 use crate::model::RobotModel;
-use crate::nav::{NavConfig, NavInput, NavOutput, Navigator};
+use crate::nav::{NEIGHBOURS, NavConfig, NavInput, NavOutput, Navigator, Neighbour};
 use crate::time::{Duration, Instant};
+use crate::traffic::Traffic;
 
 /// How the robot picks where to go.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,11 +112,19 @@ pub struct NodeConfig {
     /// states.
     pub state_period: Duration,
     /// Goal mode: broadcast our state this often, and also as soon as the phase has changed
-    /// (no sooner than [`Self::state_period`] after the last). In goal mode no robot's
-    /// controller reads another's state (it avoids by sonar): the state is telemetry for an
+    /// (no sooner than [`Self::state_period`] after the last). With the `paper` controller
+    /// no robot reads another's state (it avoids by sonar): the state is telemetry for an
     /// operator, who learns of an arrival or a fault at once and sees the pose once a
-    /// second, and the radio carries a fifth of the frames a 200 ms rate would send.
+    /// second, and the radio carries a fifth of the frames a 200 ms rate would send. The
+    /// `nav` controller goes back to [`Self::state_period`] while another robot is heard
+    /// within [`Self::near_mm`]: its neighbours avoid it by that state.
     pub telemetry_period: Duration,
+    /// `nav`: robots heard within this, mm, are near (our state goes out every
+    /// [`Self::state_period`]); states from farther than this plus a metre are not kept.
+    pub near_mm: u16,
+    /// `nav`: a robot's state counts as near this long after it arrived (it may be at the
+    /// telemetry rate until it hears us); as an obstacle, for [`Self::neighbour_max_age`].
+    pub traffic_max_age: Duration,
 }
 
 impl NodeConfig {
@@ -143,6 +153,8 @@ impl NodeConfig {
             neighbour_max_age: Duration::from_millis(500),
             state_period: Duration::from_millis(200),
             telemetry_period: Duration::from_millis(1000),
+            near_mm: 3000,
+            traffic_max_age: Duration::from_millis(1500),
         }
     }
 }
@@ -174,7 +186,8 @@ pub struct NodeStats {
     pub frames_in: u32,
     /// Radio frames refused (integrity, tag, replay, ...).
     pub frames_refused: u32,
-    /// Radio frames from robots outside this robot's mission, dropped unauthenticated.
+    /// Radio frames dropped unauthenticated: from robots outside this robot's mission
+    /// (with `nav`, those too far away to matter, or whose state is not newer).
     pub frames_ignored: u32,
     /// Radio frames sent.
     pub frames_out: u32,
@@ -209,6 +222,8 @@ pub struct Node<R: Real> {
     last_sip: Option<Instant>,
     last_tick: Option<Instant>,
     neighbours: [Option<(NeighbourState, Instant)>; MAX_ROBOTS],
+    /// `nav`: the robots heard nearby, mission peers or not.
+    traffic: Traffic,
     /// When our last state went out, and the phase it told.
     state_sent: Option<(Instant, Phase)>,
     last_output: Option<AvoidOutput<R>>,
@@ -282,6 +297,7 @@ impl<R: Real> Node<R> {
             last_sip: None,
             last_tick: None,
             neighbours: [None; MAX_ROBOTS],
+            traffic: Traffic::new(cfg.traffic_max_age),
             state_sent: None,
             last_output: None,
             last_input: None,
@@ -426,13 +442,34 @@ impl<R: Real> Node<R> {
     /// Feed one radio frame (a datagram, or a frame decoded from the byte stream).
     pub fn handle_radio(&mut self, now: Instant, frame: &[u8]) {
         self.ensure_started(now);
-        // Only the operator and this robot's mission peers are heard; anyone else's frames
-        // are dropped unchecked (they would be ignored anyway).
+        // The operator and this robot's mission peers are heard through the replay window.
+        // With `nav`, other robots' states are heard too, if near and newer than the last
+        // from each (checked before the MAC); anyone else's frames are dropped unchecked
+        // (they would be ignored anyway).
         let mission = self.mission;
         let wanted = |sender: u8| {
             sender == OPERATOR_ID || mission.is_some_and(|m| m.slot_of(sender).is_some())
         };
-        let (header, msg) = match self.radio.open_from(frame, wanted) {
+        let peer = frame.get(2).is_some_and(|&s| wanted(s));
+        let opened = if peer {
+            self.radio.open_from(frame, wanted)
+        } else if self.cfg.controller == Controller::Nav && self.cfg.mode == Mode::Goal {
+            let own = self.own_mm();
+            let hear_mm = i32::from(self.cfg.near_mm) + 1000;
+            let traffic = &self.traffic;
+            self.radio.open_latest(frame, |h, m| match m {
+                Message::NeighbourState(s) => {
+                    let (dx, dy) = (s.pose_mm.x_mm - own.0, s.pose_mm.y_mm - own.1);
+                    dx.unsigned_abs() <= hear_mm as u32
+                        && dy.unsigned_abs() <= hear_mm as u32
+                        && traffic.wants(now, h.sender, h.counter(), s, own)
+                }
+                _ => false,
+            })
+        } else {
+            Err(protocol::Error::Unwanted)
+        };
+        let (header, msg) = match opened {
             Ok(opened) => opened,
             Err(protocol::Error::Unwanted) => {
                 self.stats.frames_ignored = self.stats.frames_ignored.wrapping_add(1);
@@ -449,6 +486,11 @@ impl<R: Real> Node<R> {
             Message::NeighbourState(s) => {
                 if let Some(n) = slot.and_then(|j| self.neighbours.get_mut(j)) {
                     *n = Some((s, now));
+                }
+                if self.cfg.controller == Controller::Nav {
+                    let own = self.own_mm();
+                    self.traffic
+                        .hear(now, header.sender, header.counter(), &s, own);
                 }
             }
             Message::ConsensusGoal(g) => {
@@ -527,14 +569,53 @@ impl<R: Real> Node<R> {
 
     /// When our next state is due: at once before the first; in hand mode a state period
     /// after the last; in goal mode a telemetry period after it, or a state period after it
-    /// once the phase differs from the one it told.
+    /// once the phase differs from the one it told (or, with `nav`, while a robot is near).
     fn state_due(&self) -> Instant {
         match self.state_sent {
             None => Instant::ZERO,
             Some((at, _)) if self.cfg.mode == Mode::Hand => at + self.cfg.state_period,
             Some((at, told)) if told != self.phase => at + self.cfg.state_period,
+            Some((at, _))
+                if self.cfg.controller == Controller::Nav
+                    && self
+                        .traffic
+                        .any_within(at, self.own_mm(), i32::from(self.cfg.near_mm)) =>
+            {
+                at + self.cfg.state_period
+            }
             Some((at, _)) => at + self.cfg.telemetry_period,
         }
+    }
+
+    /// Our position in the world frame, mm (the start pose before the first SIP).
+    fn own_mm(&self) -> (i32, i32) {
+        match self.pose {
+            Some(p) => (p.x_m.to_milli(), p.y_m.to_milli()),
+            None => (self.cfg.start.x_mm, self.cfg.start.y_mm),
+        }
+    }
+
+    /// The robots heard whose states are fresh enough to avoid, extrapolated to `now`.
+    fn nav_neighbours(&self, now: Instant) -> Vec<Neighbour<R>, NEIGHBOURS> {
+        let mut out = Vec::new();
+        for h in self.traffic.fresh_at(now) {
+            let age = now.saturating_since(h.at);
+            if age > self.cfg.neighbour_max_age {
+                continue;
+            }
+            let th: R = R::from_milli(i32::from(h.heading_mrad));
+            let v: R = R::from_milli(i32::from(h.vel_mm_s));
+            let (vx, vy) = (v * th.cos(), v * th.sin());
+            let t: R = R::from_milli(age.as_millis().min(500) as i32);
+            let _ = out.push(Neighbour {
+                id: h.id,
+                x_m: mm_to_m::<R>(h.x_mm) + vx * t,
+                y_m: mm_to_m::<R>(h.y_mm) + vy * t,
+                vx_m_s: vx,
+                vy_m_s: vy,
+            });
+        }
+        out
     }
 
     /// Return when the node next needs a call, at the latest.
@@ -808,14 +889,18 @@ impl<R: Real> Node<R> {
             driven_m: self.driven_m,
         };
         let (target, avoiding, lim) = if self.cfg.controller == Controller::Nav {
-            let out = self.nav.step(&NavInput {
-                pose,
-                goal,
-                range_m: ranges,
-                fresh,
-                vel_m_s: vel,
-                now_ms: now.as_millis() as u32,
-            });
+            let neighbours = self.nav_neighbours(now);
+            let out = self.nav.step(
+                &NavInput {
+                    pose,
+                    goal,
+                    range_m: ranges,
+                    fresh,
+                    vel_m_s: vel,
+                    now_ms: now.as_millis() as u32,
+                },
+                &neighbours,
+            );
             self.last_nav = Some(out);
             (out.cmd, out.avoiding, *self.nav.limits())
         } else {
@@ -910,5 +995,78 @@ impl<R: Real> Node<R> {
             self.avoider.limits(),
         );
         self.command(now, t);
+    }
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+    use crate::math::Fx;
+    use protocol::MAX_FRAME_LEN;
+
+    fn node(id: u8, x_mm: i32, controller: Controller) -> Node<Fx> {
+        let start = WorldPose {
+            x_mm,
+            y_mm: 0,
+            th_mrad: 0,
+        };
+        let mut cfg = NodeConfig::new(id, start, Key([9; 32]));
+        cfg.goal = Some(PointMm { x_mm: 0, y_mm: 0 });
+        cfg.controller = controller;
+        Node::new(cfg)
+    }
+
+    /// The times within `ms` at which a node sends a frame, polled every 10 ms.
+    fn sends(n: &mut Node<Fx>, from_ms: u64, ms: u64) -> usize {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        (from_ms..from_ms + ms)
+            .step_by(10)
+            .filter(|&t| n.poll_radio(Instant::from_millis(t), &mut buf).is_some())
+            .count()
+    }
+
+    /// `nav` hears robots outside any mission when they are near, only their newer
+    /// states, and then sends its own state at the state rate; `paper` ignores them.
+    #[test]
+    fn nav_hears_near_robots_and_speaks_up() {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let t0 = Instant::from_millis(0);
+        let mut other = node(2, 1500, Controller::Nav);
+        let len = other.poll_radio(t0, &mut buf).unwrap_or(0);
+        let frame = &buf[..len];
+
+        let mut me = node(1, 0, Controller::Nav);
+        assert_eq!(sends(&mut me, 0, 1000), 1, "telemetry rate alone");
+        me.handle_radio(Instant::from_millis(1000), frame);
+        assert_eq!((me.stats().frames_in, me.stats().frames_ignored), (1, 0));
+        // The same frame again is not newer.
+        me.handle_radio(Instant::from_millis(1010), frame);
+        assert_eq!(me.stats().frames_ignored, 1);
+        // Near: a state every 200 ms from then on.
+        assert_eq!(sends(&mut me, 1000, 1000), 5);
+
+        let mut far = node(1, -4000, Controller::Nav);
+        far.handle_radio(t0, frame);
+        assert_eq!((far.stats().frames_in, far.stats().frames_ignored), (0, 1));
+        let mut paper = node(1, 0, Controller::Paper);
+        paper.handle_radio(t0, frame);
+        assert_eq!(
+            (paper.stats().frames_in, paper.stats().frames_ignored),
+            (0, 1)
+        );
+        // A forged frame from a near robot is refused, not heard.
+        let mut forged = [0u8; MAX_FRAME_LEN];
+        forged[..len].copy_from_slice(frame);
+        forged[len - 3] ^= 1;
+        let crc = protocol::frame::crc16(&forged[..len - 2]).to_le_bytes();
+        forged[len - 2..len].copy_from_slice(&crc);
+        let mut fresh = node(1, 0, Controller::Nav);
+        fresh.handle_radio(t0, &forged[..len]);
+        assert_eq!(fresh.stats().frames_refused, 1);
+        assert_eq!(
+            sends(&mut fresh, 0, 2000),
+            2,
+            "a forgery does not speed it up"
+        );
     }
 }
