@@ -339,9 +339,10 @@ impl Endpoint {
     /// which holds [`MAX_PEERS`] senders; the caller keeps each sender's last
     /// [`Header::counter`] and refuses any frame not newer, so a replay is refused too.
     ///
-    /// `wanted` sees the claimed header and the decoded message before the MAC is
-    /// computed (a robot too far away to matter costs no MAC); as with
+    /// `wanted` sees the claimed header and the decoded message before the CRC and the
+    /// MAC are computed (a robot too far away to matter costs neither); as with
     /// [`Self::open_from`], an unchecked claim can only make the receiver drop a frame.
+    /// (So a damaged frame may be refused as malformed or unwanted, not as a CRC error.)
     /// Frames from this endpoint's own id are refused as replays.
     pub fn open_latest(
         &mut self,
@@ -355,6 +356,10 @@ impl Endpoint {
         if !wanted(&header, &msg) {
             return Err(Error::Unwanted);
         }
+        let (body, crc) = frame.split_at(frame.len() - CRC_LEN);
+        if crc16(body) != u16::from_le_bytes([crc[0], crc[1]]) {
+            return Err(Error::BadIntegrity);
+        }
         if !self
             .keyed
             .tag(signed)
@@ -366,7 +371,7 @@ impl Endpoint {
     }
 }
 
-/// Length, CRC, version, kind and payload of a frame, not its tag: the header, the
+/// Length, version, kind and payload of a frame, not its CRC or tag: the header, the
 /// message, the signed bytes and the tag carried.
 fn parse_unchecked(frame: &[u8]) -> Result<(Header, Message, &[u8], &[u8])> {
     if frame.len() < MIN_FRAME_LEN {
@@ -375,10 +380,7 @@ fn parse_unchecked(frame: &[u8]) -> Result<(Header, Message, &[u8], &[u8])> {
     if frame.len() > MAX_FRAME_LEN {
         return Err(Error::Oversized);
     }
-    let (body, crc) = frame.split_at(frame.len() - CRC_LEN);
-    if crc16(body) != u16::from_le_bytes([crc[0], crc[1]]) {
-        return Err(Error::BadIntegrity);
-    }
+    let body = &frame[..frame.len() - CRC_LEN];
     if body[0] != PROTOCOL_VERSION {
         return Err(Error::UnknownVersion);
     }
