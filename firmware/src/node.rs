@@ -595,6 +595,14 @@ impl<R: Real> Node<R> {
         }
     }
 
+    /// The `nav` controller's step, with the robots heard. Out of line: the `paper`
+    /// controller's tick does not carry the neighbour table's frame on its stack.
+    #[inline(never)]
+    fn nav_step(&mut self, now: Instant, input: &NavInput<R>) -> NavOutput<R> {
+        let neighbours = self.nav_neighbours(now);
+        self.nav.step(input, &neighbours)
+    }
+
     /// The robots heard whose states are fresh enough to avoid, extrapolated to `now`.
     fn nav_neighbours(&self, now: Instant) -> Vec<Neighbour<R>, NEIGHBOURS> {
         let mut out = Vec::new();
@@ -889,8 +897,8 @@ impl<R: Real> Node<R> {
             driven_m: self.driven_m,
         };
         let (target, avoiding, lim) = if self.cfg.controller == Controller::Nav {
-            let neighbours = self.nav_neighbours(now);
-            let out = self.nav.step(
+            let out = self.nav_step(
+                now,
                 &NavInput {
                     pose,
                     goal,
@@ -899,7 +907,6 @@ impl<R: Real> Node<R> {
                     vel_m_s: vel,
                     now_ms: now.as_millis() as u32,
                 },
-                &neighbours,
             );
             self.last_nav = Some(out);
             (out.cmd, out.avoiding, *self.nav.limits())
