@@ -129,7 +129,7 @@ pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
         all.clone()
     };
     let noisy_fixed = if quick {
-        vec!["swap-4", "door-1.5-2", "trap-u"]
+        vec!["swap-4", "swap-8", "door-1.5-2", "trap-u"]
     } else {
         all
     };

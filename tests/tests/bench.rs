@@ -43,9 +43,12 @@ fn quick_suite_thresholds() {
         assert_eq!(r.success_pct, 100.0, "{family}\n{table}");
         assert_eq!(r.false_arrivals, 0, "{family}\n{table}");
     }
-    // nav, noisy: the 4-robot swap holds under realistic noise.
-    let r = row(&rows, "swap-4", true, "nav");
-    assert_eq!((r.contacts, r.success_pct), (0, 100.0), "\n{table}");
+    // nav, noisy: the 4- and 8-robot swaps hold under realistic noise (in the 8-robot
+    // one, robots touched until each heard the others on the radio).
+    for family in ["swap-4", "swap-8"] {
+        let r = row(&rows, family, true, "nav");
+        assert_eq!((r.contacts, r.success_pct), (0, 100.0), "{family}\n{table}");
+    }
     // nav beats the paper's controller where the paper's deadlocks: 8 robots swapping.
     assert_eq!(
         row(&rows, "swap-8", false, "paper").arrived_pct,
