@@ -9,9 +9,18 @@
 //! the side), on the beam's axis for the others, in a fixed table of [`MEMORY_LEN`] points;
 //! an echo within 8 cm of a kept point refreshes it instead. A point is forgotten after
 //! [`NavConfig::memory_ms`], or as soon as a new reading of a disc looks through it (the
-//! beam came back from farther away: whatever was there has moved). So what is beside
-//! or behind the robot stays known after it leaves every cone, and a robot that has
-//! driven away stops being an obstacle once a beam sees past where it was.
+//! beam came back from farther away: whatever was there has moved), unless the beam
+//! meets the point's surface (the line to its nearest point within 0.4 m) within 30°:
+//! sonar glances off such a surface, so a miss there says nothing, and a wall beside the
+//! robot would be erased just before it reaches the wall's end. So what is beside or
+//! behind the robot stays known after it leaves every cone, and a robot that has driven
+//! away stops being an obstacle once a beam sees past where it was.
+//!
+//! **Robots heard.** The robots heard on the radio ([`Neighbour`], from
+//! [`crate::traffic`]) are discs of 0.3 m where each is and where it will be in 0.5 and
+//! 1 s, for the search below: a robot beside or behind, or one sonar misses, is still
+//! there. A memory point within 0.5 m of one may be that robot, and any beam that looks
+//! through it clears it. With the radio silent the navigator runs on sonar alone.
 //!
 //! **Search.** For each of [`DIRECTIONS`] headings from −90° to +90° around the robot's
 //! own, the free length is how far the body (its half-width and front reach plus
@@ -70,7 +79,7 @@ const DIRECTION_MRAD: [i32; DIRECTIONS] = [
 /// The index of straight ahead.
 const AHEAD: usize = 6;
 /// Memory points nearer each other than this, mm, are taken to lie on one surface.
-const SURFACE_M: i32 = 400;
+const SURFACE_MM: i32 = 400;
 /// A robot heard on the radio is taken as a disc this big, mm: the largest Pioneer's
 /// half-length, and the disagreement of two robots' odometry frames.
 const NEIGHBOUR_R_MM: i32 = 300;
@@ -173,7 +182,7 @@ pub struct NavInput<R> {
 /// A robot heard on the radio, as the navigator uses it: world frame, now.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Neighbour<R> {
-    /// Its id (for the right of way).
+    /// Its id.
     pub id: u8,
     /// Its centre, m (extrapolated to now).
     pub x_m: R,
@@ -333,13 +342,13 @@ impl<R: Real> Room<'_, R> {
 /// Whether a beam along `(qx, qy)` (from its disc to memory point `a`) meets the surface
 /// the point lies on at a grazing angle, within 30° of it: sonar misses such a surface
 /// (its echo glances off), so looking through there says nothing. The surface is the
-/// line to the nearest other point within [`SURFACE_M`]; a point alone (a robot, or a
+/// line to the nearest other point within [`SURFACE_MM`]; a point alone (a robot, or a
 /// post) has none and is never grazed.
 fn grazing<R: Real>(pts: &[(R, R, usize)], a: usize, qx: R, qy: R) -> bool {
     let Some(&(px, py, _)) = pts.get(a) else {
         return false;
     };
-    let reach = R::from_milli(SURFACE_M);
+    let reach = R::from_milli(SURFACE_MM);
     let mut nearest: Option<(R, R, R)> = None;
     for (b, &(x, y, slot)) in pts.iter().enumerate() {
         if b == a || slot >= MEMORY_LEN {
@@ -358,7 +367,7 @@ fn grazing<R: Real>(pts: &[(R, R, usize)], a: usize, qx: R, qy: R) -> bool {
         return false;
     };
     // sin² of the angle between beam and surface below sin² 30° = 1/4. (The beam is at
-    // most the look range long and the surface step under `SURFACE_M`: in range.)
+    // most the look range long and the surface step under `SURFACE_MM`: in range.)
     let c = R::cross(qx, uy, qy, ux);
     let q2 = R::dot(qx, qx, qy, qy);
     c * c * R::from_int(4) < q2 * u2

@@ -1023,7 +1023,7 @@ mod test {
         Node::new(cfg)
     }
 
-    /// The times within `ms` at which a node sends a frame, polled every 10 ms.
+    /// How many frames a node sends in the `ms` from `from_ms`, polled every 10 ms.
     fn sends(n: &mut Node<Fx>, from_ms: u64, ms: u64) -> usize {
         let mut buf = [0u8; MAX_FRAME_LEN];
         (from_ms..from_ms + ms)
