@@ -22,6 +22,13 @@
 //! there. A memory point within 0.5 m of one may be that robot, and any beam that looks
 //! through it clears it. With the radio silent the navigator runs on sonar alone.
 //!
+//! **Right of way.** Two robots that meet head on (the only robot heard within
+//! [`NavConfig::give_way_m`], ahead within 60° and facing us within 60°) where the way
+//! past is a detour (nothing open within 60° of the goal): the lower id gives way,
+//! backing off along its heading until the other has gone by; the higher holds, facing
+//! its goal, until its way opens. So a doorway that holds one robot at a time empties
+//! instead of turning both robots along its wall. In a crowd keep-right does the work.
+//!
 //! **Search.** For each of [`DIRECTIONS`] headings from −90° to +90° around the robot's
 //! own, the free length is how far the body (its half-width and front reach plus
 //! [`NavConfig::margin_m`]) could drive straight before a memory point enters it. Each
@@ -133,6 +140,12 @@ pub struct NavConfig<R> {
     pub back_vel_m_s: R,
     /// (See [`Self::back_vel_m_s`].)
     pub back_ms: u32,
+    /// This robot's id: of two robots heard on the radio that meet head on, the lower id
+    /// gives way (see the module documentation).
+    pub id: u8,
+    /// Meeting head on: the only robot heard within this, m, ahead within 60° and facing
+    /// us within 60°.
+    pub give_way_m: R,
 }
 
 impl<R: Real> NavConfig<R> {
@@ -158,6 +171,8 @@ impl<R: Real> NavConfig<R> {
             back_after_ms: 3000,
             back_vel_m_s: R::from_milli(100),
             back_ms: 1500,
+            id: 0,
+            give_way_m: R::from_milli(2500),
         }
     }
 }
@@ -184,6 +199,8 @@ pub struct NavInput<R> {
 pub struct Neighbour<R> {
     /// Its id.
     pub id: u8,
+    /// It has arrived (it holds where it is, and has no way to claim).
+    pub arrived: bool,
     /// Its centre, m (extrapolated to now).
     pub x_m: R,
     /// (See [`Self::x_m`].)
@@ -192,6 +209,10 @@ pub struct Neighbour<R> {
     pub vx_m_s: R,
     /// (See [`Self::vx_m_s`].)
     pub vy_m_s: R,
+    /// Its heading's cosine and sine.
+    pub cos_th: R,
+    /// (See [`Self::cos_th`].)
+    pub sin_th: R,
 }
 
 /// What the navigator decided.
@@ -279,11 +300,21 @@ pub struct Navigator<R> {
     blocked_since_ms: Option<u32>,
     /// Backing away until then.
     back_until_ms: Option<u32>,
+    /// Giving way to this robot.
+    yielding_to: Option<u8>,
 }
 
 /// Milliseconds from `a` to `b` (wrapping).
 fn since(b: u32, a: u32) -> u32 {
     b.wrapping_sub(a)
+}
+
+/// Whether a point (robot frame) is within [`ROBOT_POINT_MM`] of a robot heard: it may be
+/// an echo from that robot.
+fn near_robot<R: Real>(n: &Neighbour<R>, px: R, py: R) -> bool {
+    let r = R::from_milli(ROBOT_POINT_MM);
+    let (ux, uy) = ((n.x_m - px).abs(), (n.y_m - py).abs());
+    ux < r && uy < r && R::dot(ux, ux, uy, uy) < r * r
 }
 
 /// The body's reach, margin included, for [`Room::obstruct`].
@@ -436,6 +467,7 @@ impl<R: Real> Navigator<R> {
             last_echo: [None; 16],
             blocked_since_ms: None,
             back_until_ms: None,
+            yielding_to: None,
         }
     }
 
@@ -457,6 +489,7 @@ impl<R: Real> Navigator<R> {
         self.follow = None;
         self.blocked_since_ms = None;
         self.back_until_ms = None;
+        self.yielding_to = None;
     }
 
     /// The highest speed from which the robot stops within `free_m` (latency, braking
@@ -485,10 +518,13 @@ impl<R: Real> Navigator<R> {
             }
             let _ = near.push(Neighbour {
                 id: n.id,
+                arrived: n.arrived,
                 x_m: R::dot(c, dx, s, dy),
                 y_m: R::cross(c, dy, s, dx),
                 vx_m_s: R::dot(c, n.vx_m_s, s, n.vy_m_s),
                 vy_m_s: R::cross(c, n.vy_m_s, s, n.vx_m_s),
+                cos_th: R::dot(c, n.cos_th, s, n.sin_th),
+                sin_th: R::cross(c, n.sin_th, s, n.cos_th),
             });
         }
         // The memory in the robot frame: (x, y, slot); slot = MEMORY_LEN once forgotten.
@@ -556,11 +592,7 @@ impl<R: Real> Navigator<R> {
                 if lat >= along * cone {
                     continue;
                 }
-                let robot = near.iter().any(|n| {
-                    let (ux, uy) = ((n.x_m - px).abs(), (n.y_m - py).abs());
-                    let r = R::from_milli(ROBOT_POINT_MM);
-                    ux < r && uy < r && R::dot(ux, ux, uy, uy) < r * r
-                });
+                let robot = near.iter().any(|n| near_robot(n, px, py));
                 if !robot && grazing(&pts, a, qx, qy) {
                     continue;
                 }
@@ -783,7 +815,51 @@ impl<R: Real> Navigator<R> {
                 self.blocked_since_ms = None;
             }
         }
+        // The right of way: meeting a robot head on with no way past it but a detour
+        // (nothing open within 60° of the goal), the lower id gives way, backing off
+        // along its own heading; the higher holds, facing its goal, until its way opens.
+        // Of two robots exactly one gives way, and the highest id in a group never does,
+        // so a doorway or a corridor that holds one robot at a time empties.
+        let detour = choice.is_none() || (heading - bearing).abs() > sixty;
+        // The robot head on: the only one near, ahead within 60° and facing us within
+        // 60° (in a crowd, keep-right turns the crowd into a roundabout instead).
+        let mut head_on: Option<usize> = None;
+        let mut others = 0;
+        for (k, n) in near.iter().enumerate() {
+            let d = n.x_m.hypot(n.y_m);
+            if d >= self.cfg.give_way_m {
+                continue;
+            }
+            others += 1;
+            let facing = -(R::dot(n.cos_th, n.x_m, n.sin_th, n.y_m));
+            if !n.arrived && n.id != self.cfg.id && n.x_m + n.x_m > d && facing + facing > d {
+                head_on = Some(k);
+            }
+        }
+        let mut giving_way = false;
+        let mut yielding = None;
+        if let Some(n) = head_on.filter(|_| others == 1).and_then(|k| near.get(k)) {
+            // Giving way goes on until the robot we give way to has gone by.
+            let ours = self.yielding_to == Some(n.id);
+            if n.id > self.cfg.id && (ours || detour) {
+                giving_way = true;
+                yielding = Some(n.id);
+                v = -self.cfg.back_vel_m_s.min(self.speed_cap_m_s(free_back));
+                w = R::ZERO;
+            } else if n.id < self.cfg.id && detour {
+                // It gives way: hold, facing the goal, until our way opens.
+                giving_way = true;
+                v = R::ZERO;
+                w = if turn_blocked {
+                    R::ZERO
+                } else {
+                    (self.gains.k_w * bearing).clamp(-wmax, wmax)
+                };
+            }
+        }
+        self.yielding_to = yielding;
         let avoiding = self.follow.is_some()
+            || giving_way
             || choice.is_none()
             || (heading - bearing).abs() > R::from_milli(175);
         NavOutput {

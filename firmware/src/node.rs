@@ -269,7 +269,7 @@ impl<R: Real> Node<R> {
         let th0: R = R::from_milli(cfg.start.th_mrad);
         let radio = Endpoint::new(cfg.key.clone(), cfg.id, cfg.epoch);
         let avoider = Self::avoider_for(&cfg, model, cfg.mission.as_ref());
-        let nav = Self::nav_for(model, &avoider);
+        let nav = Self::nav_for(cfg.id, model, &avoider);
         let (tin, tout) = cfg.arrive_mm;
         Node {
             link: Link::new(cfg.link),
@@ -348,10 +348,13 @@ impl<R: Real> Node<R> {
     }
 
     /// The navigator, with the avoider's gains and limits.
-    fn nav_for(model: &'static RobotModel, avoider: &Avoider<R>) -> Navigator<R> {
+    fn nav_for(id: u8, model: &'static RobotModel, avoider: &Avoider<R>) -> Navigator<R> {
         Navigator::new(
             model,
-            NavConfig::standard(),
+            NavConfig {
+                id,
+                ..NavConfig::standard()
+            },
             *avoider.gains(),
             *avoider.limits(),
         )
@@ -506,7 +509,7 @@ impl<R: Real> Node<R> {
                     self.goal = None;
                     self.arrival = Arrival::new(self.arrival.tol_in_m, self.arrival.tol_out_m);
                     self.avoider = Self::avoider_for(&self.cfg, self.model, Some(&m));
-                    self.nav = Self::nav_for(self.model, &self.avoider);
+                    self.nav = Self::nav_for(self.cfg.id, self.model, &self.avoider);
                     self.start_agreement(now);
                 }
             }
@@ -613,10 +616,14 @@ impl<R: Real> Node<R> {
             }
             let th: R = R::from_milli(i32::from(h.heading_mrad));
             let v: R = R::from_milli(i32::from(h.vel_mm_s));
-            let (vx, vy) = (v * th.cos(), v * th.sin());
+            let (cos_th, sin_th) = (th.cos(), th.sin());
+            let (vx, vy) = (v * cos_th, v * sin_th);
             let t: R = R::from_milli(age.as_millis().min(500) as i32);
             let _ = out.push(Neighbour {
                 id: h.id,
+                arrived: h.phase == Phase::Arrived,
+                cos_th,
+                sin_th,
                 x_m: mm_to_m::<R>(h.x_mm) + vx * t,
                 y_m: mm_to_m::<R>(h.y_mm) + vy * t,
                 vx_m_s: vx,

@@ -121,6 +121,7 @@ pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
             "swap-16",
             "swap-32",
             "cross",
+            "door-1.0-2",
             "door-1.5-2",
             "corridor",
             "trap-u",

@@ -24,7 +24,8 @@ fn quick_suite_thresholds() {
     let table = bench::markdown(&rows);
     // nav, clean: every robot arrives without a contact in the swaps of 2 to 32 (exact
     // symmetry, no noise: the keep-right rule breaks it, and a ring that tightens leans
-    // everyone right into a roundabout), the crossing, the 1.5 m door, the U trap, the
+    // everyone right into a roundabout), the crossing, both doors with two robots (the
+    // 1.0 m one holds one robot at a time: the lower id gives way), the U trap, the
     // paper's case 1 and 3, and the random rooms of 6.
     for family in [
         "swap-2",
@@ -33,6 +34,7 @@ fn quick_suite_thresholds() {
         "swap-16",
         "swap-32",
         "cross",
+        "door-1.0-2",
         "door-1.5-2",
         "trap-u",
         "paper",
