@@ -72,3 +72,30 @@ fn quick_suite_thresholds() {
     assert_eq!(r.arrived_pct, 0.0, "\n{table}");
     assert_eq!(r.deadlocked, 2, "\n{table}");
 }
+
+/// With the radio silent (every frame lost) `nav` falls back to sonar alone: the swaps of
+/// 2 to 8 robots still end with every robot arrived and no contact. (In the 16-robot
+/// swap one robot is still on its way at the time limit: echoes from a crowd of robots
+/// look like surfaces, which a grazing beam does not clear.)
+#[test]
+fn nav_without_radio_falls_back_to_sonar() {
+    let cases: Vec<bench::Case> = bench::cases(Suite::Quick, 1)
+        .expect("the quick suite builds")
+        .into_iter()
+        .filter(|c| !c.noisy && ["swap-2", "swap-4", "swap-8"].contains(&c.family.as_str()))
+        .map(|mut c| {
+            c.scenario.radio.loss = 1.0;
+            c
+        })
+        .collect();
+    assert_eq!(cases.len(), 3);
+    for case in &cases {
+        let (m, _) = bench::run_case(case, Algorithm::Nav).expect("runs");
+        assert_eq!(
+            (m.contacts, m.arrived, m.success),
+            (0, m.robots, true),
+            "{} without radio: {m:?}",
+            case.family
+        );
+    }
+}
