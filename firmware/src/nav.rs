@@ -24,9 +24,9 @@
 //!
 //! **Right of way.** Two robots that meet head on (the only robot heard within
 //! [`NavConfig::give_way_m`], ahead within 60° and facing us within 60°) where the way
-//! past is a detour (nothing open within 60° of the goal): the lower id gives way,
-//! backing off along its heading until the other has gone by; the higher holds, facing
-//! its goal, until its way opens. So a doorway that holds one robot at a time empties
+//! past is a detour (the heading chosen more than 60° off the goal): the lower id gives
+//! way, backing off along its heading until the other has gone by; the higher holds,
+//! facing its goal, until its way opens. So a doorway that holds one robot at a time empties
 //! instead of turning both robots along its wall. In a crowd keep-right does the work.
 //!
 //! **Search.** For each of [`DIRECTIONS`] headings from −90° to +90° around the robot's
@@ -815,11 +815,11 @@ impl<R: Real> Navigator<R> {
                 self.blocked_since_ms = None;
             }
         }
-        // The right of way: meeting a robot head on with no way past it but a detour
-        // (nothing open within 60° of the goal), the lower id gives way, backing off
-        // along its own heading; the higher holds, facing its goal, until its way opens.
-        // Of two robots exactly one gives way, and the highest id in a group never does,
-        // so a doorway or a corridor that holds one robot at a time empties.
+        // The right of way: meeting a robot head on where our way past it is a detour
+        // (the heading chosen is more than 60° off the goal, or there is none), the
+        // lower id gives way, backing off along its own heading until the other has gone
+        // by; the higher holds, facing its goal, until its way opens. Of two robots
+        // exactly one gives way, so a doorway that holds one robot at a time empties.
         let detour = choice.is_none() || (heading - bearing).abs() > sixty;
         // The robot head on: the only one near, ahead within 60° and facing us within
         // 60° (in a crowd, keep-right turns the crowd into a roundabout instead).
