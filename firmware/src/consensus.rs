@@ -33,6 +33,16 @@ pub enum ConsensusError {
     BadGraph,
 }
 
+impl core::fmt::Display for ConsensusError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            ConsensusError::NoSpanningTree => "no robot reaches all the others in the graph",
+            ConsensusError::StepTooLarge => "consensus step not within (0, 1/max degree)",
+            ConsensusError::BadGraph => "graph or mission not usable",
+        })
+    }
+}
+
 /// A weighted directed graph over at most [`MAX_ROBOTS`] robots, weights × 1000.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Graph {

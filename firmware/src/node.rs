@@ -177,6 +177,19 @@ pub enum Fault {
     BadMission(ConsensusError),
 }
 
+impl core::fmt::Display for Fault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Fault::StaleSip => f.write_str("no SIP within the SIP age limit"),
+            Fault::StaleSonar => f.write_str("no sonar reading within the sonar age limit"),
+            Fault::Stall => f.write_str("the wheels stalled"),
+            Fault::PoseJump => f.write_str("the pose jumped farther than the robot can move"),
+            Fault::StaleNeighbour => f.write_str("hand mode without a fresh neighbour state"),
+            Fault::BadMission(e) => write!(f, "bad mission: {e}"),
+        }
+    }
+}
+
 /// Counters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct NodeStats {
@@ -724,7 +737,7 @@ impl<R: Real> Node<R> {
     fn enter_fault(&mut self, now: Instant, f: Fault) {
         if self.fault != Some(f) {
             self.stats.faults = self.stats.faults.wrapping_add(1);
-            warn!("node: fault");
+            warn!("node: fault: {}", f);
         }
         self.fault = Some(f);
         self.phase = Phase::Fault;
@@ -1037,6 +1050,30 @@ mod test {
             .step_by(10)
             .filter(|&t| n.poll_radio(Instant::from_millis(t), &mut buf).is_some())
             .count()
+    }
+
+    /// Every fault says what happened, in words, and a bad mission says why.
+    #[test]
+    fn faults_display_what_happened() {
+        let all = [
+            Fault::StaleSip,
+            Fault::StaleSonar,
+            Fault::Stall,
+            Fault::PoseJump,
+            Fault::StaleNeighbour,
+            Fault::BadMission(ConsensusError::NoSpanningTree),
+            Fault::BadMission(ConsensusError::StepTooLarge),
+            Fault::BadMission(ConsensusError::BadGraph),
+        ];
+        let texts: std::vec::Vec<std::string::String> =
+            all.iter().map(std::string::ToString::to_string).collect();
+        for (i, t) in texts.iter().enumerate() {
+            assert!(!t.is_empty() && !texts[..i].contains(t), "{t:?}");
+        }
+        assert_eq!(
+            texts[5],
+            "bad mission: no robot reaches all the others in the graph"
+        );
     }
 
     /// `nav` hears robots outside any mission when they are near, only their newer
