@@ -164,11 +164,6 @@ impl Traffic {
         self.fresh_at(now)
             .any(|h| dist2_mm(h.x_mm, h.y_mm, own_mm) <= r2)
     }
-
-    /// Forget everyone.
-    pub fn clear(&mut self) {
-        self.slots = [None; TRAFFIC_LEN];
-    }
 }
 
 #[cfg(test)]
