@@ -72,7 +72,8 @@ pub struct LinkConfig {
     pub enable_motors: bool,
     /// Send SONAR 1 when ready.
     pub enable_sonar: bool,
-    /// The model assumed when the SYNC2 subtype is unknown.
+    /// The model assumed until SYNC2 names one, and when its subtype is unknown (the Node
+    /// drives with the model SYNC2 names).
     pub fallback_model: &'static RobotModel,
     /// Serial links: the HOSTBAUD code the port runs at now (0 = 9600 … 4 = 115200), and
     /// the code to switch to after CONFIG (ARIA's SwitchToBaudRate, 2 = 38400 on a P3).

@@ -797,6 +797,27 @@ impl<R: Real> Node<R> {
         }
     }
 
+    /// Take the model the link learned from SYNC2 (the fallback is only for before it):
+    /// the avoider's and navigator's geometry, the speed limits and the plausibility
+    /// check all come from the robot actually connected.
+    fn adopt_model(&mut self) {
+        let model = self.link.robot().model;
+        if model.subtype == self.model.subtype {
+            return;
+        }
+        info!("node: model {}", model.subtype);
+        self.model = model;
+        self.avoider = Self::avoider_for(&self.cfg, model, self.mission.as_ref());
+        self.nav = Self::nav_for(self.cfg.id, model, &self.avoider);
+        self.limiter.reset(Twist::zero());
+    }
+
+    /// Return the model the node drives with: the connected robot's, or the
+    /// configuration's fallback before the first SIP.
+    pub const fn model(&self) -> &'static RobotModel {
+        self.model
+    }
+
     /// One control tick, on the SIP that arrived at `now`.
     fn tick(&mut self, now: Instant) {
         self.stats.ticks = self.stats.ticks.wrapping_add(1);
@@ -805,6 +826,7 @@ impl<R: Real> Node<R> {
             None => R::from_milli(100),
         };
         self.last_tick = Some(now);
+        self.adopt_model();
         let r = self.link.robot();
         // World pose: the origin composed with the odometry pose.
         let (ox, oy): (R, R) = (mm_to_m(r.pose.x_mm), mm_to_m(r.pose.y_mm));

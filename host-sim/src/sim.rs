@@ -902,7 +902,8 @@ impl Sim {
                 },
                 SIM_KEY,
             );
-            cfg.link.fallback_model = model;
+            // (The fallback model stays the configuration's default: the node learns the
+            // simulated model from SYNC2, as on a real robot.)
             cfg.mission = mission;
             cfg.goal = r.goal.map(|g| PointMm {
                 x_mm: (g[0] * 1000.0).round() as i32,

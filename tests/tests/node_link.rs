@@ -4,7 +4,8 @@
 #![allow(missing_docs)]
 
 use firmware::math::Fx;
-use firmware::node::{Fault, Mode, Node, NodeConfig, WorldPose};
+use firmware::model::{P3AT_SH, P3DX_SH, RobotModel};
+use firmware::node::{Controller, Fault, Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use firmware::wire::{Command, Receiver};
 use host_sim::arcos::{OdometryNoise, SimPioneer};
@@ -25,18 +26,19 @@ struct Bench {
     states: Vec<(u64, Phase)>,
     phases: Vec<(u64, Phase)>,
     operator: Endpoint,
+    /// What each sonar disc reads, mm.
+    sonar_mm: [u16; 16],
 }
 
 impl Bench {
     fn new(cfg: NodeConfig) -> Self {
+        Self::with_model(cfg, &P3DX_SH)
+    }
+
+    fn with_model(cfg: NodeConfig, model: &'static RobotModel) -> Self {
         Bench {
             node: Node::new(cfg),
-            pioneer: SimPioneer::new(
-                &firmware::model::P3DX_SH,
-                "bench",
-                OdometryNoise::default(),
-                1,
-            ),
+            pioneer: SimPioneer::new(model, "bench", OdometryNoise::default(), 1),
             t: 0,
             line_up: true,
             sent: Vec::new(),
@@ -44,6 +46,7 @@ impl Bench {
             states: Vec::new(),
             phases: Vec::new(),
             operator: Endpoint::new(SIM_KEY, OPERATOR_ID, 0),
+            sonar_mm: [5000; 16],
         }
     }
 
@@ -63,7 +66,8 @@ impl Bench {
         let (v, w) = self.pioneer.step(now, 0.01);
         self.pioneer.integrate_odometry(v, w, 0.01);
         for d in self.pioneer.sonar_due(now) {
-            self.pioneer.record_sonar(d, 5000);
+            self.pioneer
+                .record_sonar(d, self.sonar_mm[usize::from(d) % 16]);
         }
         self.pioneer.poll_sip(now);
         let out = self.pioneer.take_output();
@@ -142,6 +146,47 @@ fn stale_sips_stop_the_robot_within_one_tick() {
         b.node.phase()
     );
     assert!(b.pioneer.velocity().0 > 0.0 || b.node.phase() == Phase::Arrived);
+}
+
+/// A robot with its goal straight behind it and an obstacle 10 cm off its left sonar
+/// (disc 0), on a configuration left at its defaults (whose fallback model is a P3-DX):
+/// how fast it turns in place over two seconds once connected, rad/s (the largest seen).
+fn turn_in_place_beside_an_obstacle(model: &'static RobotModel) -> (f64, &'static str) {
+    let mut cfg = NodeConfig::new(1, WorldPose::default(), SIM_KEY);
+    cfg.controller = Controller::Nav;
+    cfg.goal = Some(PointMm {
+        x_mm: -3000,
+        y_mm: 0,
+    });
+    let mut b = Bench::with_model(cfg, model);
+    b.sonar_mm[0] = 100;
+    b.run_until(1500);
+    assert!(
+        matches!(b.node.phase(), Phase::Driving | Phase::Avoiding),
+        "{:?} {:?}",
+        b.node.phase(),
+        b.node.fault()
+    );
+    let mut w_max: f64 = 0.0;
+    while b.t < 3500 {
+        b.step();
+        w_max = w_max.max(b.pioneer.velocity().1.abs());
+    }
+    (w_max, b.node.model().subtype)
+}
+
+#[test]
+fn a_p3at_on_a_default_config_avoids_as_a_p3at() {
+    // The P3-AT is a rectangle: its corners sweep 0.4 m when it turns in place, so with
+    // the obstacle inside that circle it must not spin (it would strike it). It learns
+    // its model from SYNC2, not from the configuration's P3-DX fallback.
+    let (w, model) = turn_in_place_beside_an_obstacle(&P3AT_SH);
+    assert_eq!(model, "p3at-sh");
+    assert!(w < 0.01, "the P3-AT turned in place at {w:.3} rad/s");
+    // The P3-DX is a disc: turning in place sweeps nothing new, so it turns to its goal.
+    let (w, model) = turn_in_place_beside_an_obstacle(&P3DX_SH);
+    assert_eq!(model, "p3dx-sh");
+    assert!(w > 0.3, "the P3-DX turned at only {w:.3} rad/s");
 }
 
 #[test]
