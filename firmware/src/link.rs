@@ -32,7 +32,7 @@
 use heapless::{Deque, String};
 
 use crate::model::{Limits, P3DX_SH, RobotModel};
-use crate::odometry::{Odometry, Pose};
+use crate::odometry::{Odometry, Pose, delta15, normalize_4096};
 use crate::time::{Duration, Instant};
 use crate::wire::{
     Command, Config, Error, Flags, Receiver, ReceiverStats, ServerPacket, Sip, StallBumpers,
@@ -338,6 +338,9 @@ pub struct LinkStats {
     /// can since the SIP before (ARIA's checksum, a sum of words, misses some pairs of
     /// damaged bytes).
     pub implausible_sips: u32,
+    /// SIPs held back: more than one SIP cycle's move (after lost SIPs), not taken until
+    /// the next SIP agrees with it.
+    pub held_sips: u32,
 }
 
 /// How many commands can wait to be sent.
@@ -367,6 +370,12 @@ pub struct Link {
     /// connection; after a reconnection, the pose at the moment the controller zeroed its
     /// odometry again (on OPEN), so the reported pose carries on where it was.
     origin: Pose,
+    /// A SIP since the odometry's reference agreed with it (a move within the robot's
+    /// limits): until one does, the reference itself may be the damaged SIP.
+    reference_confirmed: bool,
+    /// A SIP whose move was too large to take alone, waiting for the next to agree: its
+    /// raw XPOS, YPOS, THPOS and when it came.
+    held: Option<((u16, u16, i16), Instant)>,
     /// Reconnecting after a loss: SIPs from the still-open session keep the pose current.
     resuming: bool,
     /// Resuming, and an OPEN has gone out since the loss: a SIP may now come from a new
@@ -399,6 +408,8 @@ impl Link {
             sent_rot_vel: None,
             last_tx: None,
             origin: Pose::default(),
+            reference_confirmed: false,
+            held: None,
             resuming: false,
             dislodged: false,
             confirmed_at: None,
@@ -672,6 +683,8 @@ impl Link {
         self.tx.clear();
         if !self.resuming {
             self.odometry.reset();
+            self.reference_confirmed = false;
+            self.held = None;
             self.robot = RobotState::new(self.cfg.fallback_model);
         }
         self.sent_vel = None;
@@ -801,11 +814,49 @@ impl Link {
     }
 
     fn on_sip(&mut self, now: Instant, sip: &Sip) {
-        let delta = self.odometry.delta(sip.xpos, sip.ypos, sip.thpos_4096);
-        if !self.plausible(now, delta) {
-            self.stats.implausible_sips = self.stats.implausible_sips.wrapping_add(1);
-            return;
+        let raw = (sip.xpos, sip.ypos, sip.thpos_4096);
+        let mut delta = self.odometry.delta(raw.0, raw.1, raw.2);
+        let since_ms = |t: Instant| now.saturating_since(t).as_millis().min(10_000) as u32;
+        let cycle_ms = self.cfg.cycle.as_millis().min(10_000) as u32;
+        match (delta, self.robot.last_sip) {
+            (Some(d), Some(last)) if !self.within(d, since_ms(last)) => {
+                self.stats.implausible_sips = self.stats.implausible_sips.wrapping_add(1);
+                self.held = None;
+                if self.reference_confirmed {
+                    // A damaged SIP (its checksum held by chance): dropped whole.
+                    return;
+                }
+                // The session's reference and this SIP disagree, and no SIP has yet
+                // agreed with the reference: it may be the damaged one (a checksum-valid
+                // SIP 1.024 m off would otherwise offset every pose after it). Take this
+                // SIP as the reference instead, with no move: the robot stands at a
+                // (re)connection.
+                self.odometry.reset();
+                delta = None;
+            }
+            (Some(d), Some(_)) if !self.within(d, cycle_ms) => {
+                // More than one SIP cycle's move, after SIPs were lost: plausible over the
+                // gap, but so is a damaged SIP's. Believed only once the next SIP agrees
+                // with this one (two damaged SIPs that agree do not happen).
+                let agrees = self.held.is_some_and(|(h, at)| {
+                    let step = (
+                        delta15(raw.0, h.0),
+                        delta15(raw.1, h.1),
+                        i32::from(normalize_4096(i32::from(raw.2) - i32::from(h.2))),
+                    );
+                    self.within(step, since_ms(at))
+                });
+                if !agrees {
+                    self.held = Some((raw, now));
+                    self.stats.held_sips = self.stats.held_sips.wrapping_add(1);
+                    return;
+                }
+                self.reference_confirmed = true;
+            }
+            (Some(_), _) => self.reference_confirmed = true,
+            (None, _) => {}
         }
+        self.held = None;
         self.stats.sips = self.stats.sips.wrapping_add(1);
         let r = &mut self.robot;
         self.odometry
@@ -953,6 +1004,8 @@ impl Link {
                         self.dislodged = false;
                     }
                     self.odometry.reset();
+                    self.reference_confirmed = false;
+                    self.held = None;
                     self.queue(Command::Open(Some(1)));
                     self.queue(Command::Config(Some(1)));
                     self.set_state(State::Configuring {
@@ -1068,18 +1121,15 @@ impl Link {
 }
 
 impl Link {
-    /// Could the robot have moved as a SIP's odometry change (`delta`, from
-    /// [`Odometry::delta`]) says since the last SIP taken:
-    /// no farther than at its top speeds, with some slack? A damaged SIP that passed the
-    /// checksum fails this (a flipped bit in XPOS's high byte moves it 4 m and more, and
-    /// the 15-bit unwrapping can turn the jump and its return into a lasting 32.768 m),
-    /// and is dropped whole: its other fields are as suspect.
-    fn plausible(&self, now: Instant, delta: Option<(i32, i32, i32)>) -> bool {
-        let (Some((dx, dy, dth)), Some(last)) = (delta, self.robot.last_sip) else {
-            return true;
-        };
-        // (Capped: after 10 s anything within the 15-bit counters' reach is believed.)
-        let dt_ms = now.saturating_since(last).as_millis().min(10_000) as u32;
+    /// Could the robot have moved as an odometry change (from [`Odometry::delta`]) says
+    /// in `dt_ms`: no farther than at its top speeds, with some slack? A damaged SIP that
+    /// passed the checksum fails this (a flipped bit in XPOS's high byte moves it 4 m and
+    /// more, and the 15-bit unwrapping can turn the jump and its return into a lasting
+    /// 32.768 m), and is dropped whole: its other fields are as suspect.
+    fn within(&self, (dx, dy, dth): (i32, i32, i32), dt_ms: u32) -> bool {
+        // (Capped: after 10 s anything within the 15-bit counters' reach would pass; a
+        // move that large is believed only once a second SIP agrees, see `on_sip`.)
+        let dt_ms = dt_ms.min(10_000);
         let l = &self.robot.limits;
         // Compared as products in 32 bits (no division and no 64-bit multiply, library
         // calls on the M0): units × µm per unit against µm, and 4096ths × 22 500 against
@@ -1103,7 +1153,6 @@ const PLAUSIBLE_SLACK_TH: u32 = 57;
 /// `b` expressed in the frame whose origin is `a` (positions rotated by a's heading).
 fn compose(a: &Pose, b: &Pose) -> Pose {
     use crate::math::{Fx, Real};
-    use crate::odometry::normalize_4096;
     if a.th_4096 == 0 {
         return Pose {
             x_mm: a.x_mm.saturating_add(b.x_mm),
@@ -1567,6 +1616,48 @@ mod test {
         run(&mut link, &mut srv, 4000, 4100);
         assert_eq!(link.stats().implausible_sips, 1);
         assert_eq!(link.robot().pose.x_mm, before + 100 - 0x10 + 10);
+    }
+
+    #[test]
+    fn a_damaged_first_sip_of_a_session_does_not_offset_the_pose() {
+        let (_, _, clean_x) = connected(3000);
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        // The session's first SIP, the odometry's reference, says XPOS 1.024 m off.
+        srv.glitch_xpos = 0x400;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 3000);
+        assert!(link.is_ready());
+        assert_eq!(link.stats().implausible_sips, 1);
+        // The next SIP disagreed and became the reference: 10 mm (one SIP) short of a
+        // clean session, not 1.024 m off.
+        assert_eq!(link.robot().pose.x_mm, clean_x - 10);
+    }
+
+    #[test]
+    fn a_large_move_after_lost_sips_waits_for_the_next_sip_to_agree() {
+        let (mut link, mut srv, before) = connected(3000);
+        // 1.2 s of lost SIPs while the robot moves 0.5 m (within its top speed), and the
+        // first SIP after the gap has XPOS's bit 10 flipped: 1.524 m, also within reach
+        // over the gap.
+        srv.silent_until = Some(ms(3000 + 1200));
+        run(&mut link, &mut srv, 3000, 4200);
+        srv.x = srv.x.wrapping_add(500);
+        srv.glitch_xpos = 0x400;
+        run(&mut link, &mut srv, 4200, 4210);
+        assert_eq!(link.robot().pose.x_mm, before, "not taken alone");
+        // The next SIP disagrees with it (−1.014 m in 0.1 s) and is held in turn; the
+        // one after agrees with that, and the move is taken.
+        run(&mut link, &mut srv, 4210, 5000);
+        assert_eq!(link.stats().held_sips, 2);
+        assert_eq!(link.stats().implausible_sips, 0);
+        // The gap's 0.5 m, and 10 mm for each of the 8 SIPs from 4.2 s to 4.9 s (the
+        // controller counts on through the damaged one).
+        assert_eq!(link.robot().pose.x_mm, before + 500 + 8 * 10);
+        // Moves that fit one SIP cycle are taken at once, as ever.
+        run(&mut link, &mut srv, 5000, 6000);
+        assert_eq!(link.stats().held_sips, 2);
+        assert_eq!(link.robot().pose.x_mm, before + 500 + 18 * 10);
     }
 
     #[test]
