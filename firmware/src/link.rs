@@ -376,6 +376,8 @@ pub struct Link {
     /// A SIP whose move was too large to take alone, waiting for the next to agree: its
     /// raw XPOS, YPOS, THPOS and when it came.
     held: Option<((u16, u16, i16), Instant)>,
+    /// SIPs of an open old session let through while syncing, for a held move's sake.
+    held_waits: u8,
     /// Reconnecting after a loss: SIPs from the still-open session keep the pose current.
     resuming: bool,
     /// Resuming, and an OPEN has gone out since the loss: a SIP may now come from a new
@@ -410,6 +412,7 @@ impl Link {
             origin: Pose::default(),
             reference_confirmed: false,
             held: None,
+            held_waits: 0,
             resuming: false,
             dislodged: false,
             confirmed_at: None,
@@ -718,6 +721,7 @@ impl Link {
     }
 
     fn drain_and_restart(&mut self, now: Instant, close: bool) {
+        self.held_waits = 0;
         self.sync_restarts = self.sync_restarts.saturating_add(1);
         if self.sync_restarts > self.cfg.max_sync_restarts {
             return self.give_up(now);
@@ -912,8 +916,15 @@ impl Link {
             State::Syncing { step, .. } => {
                 let id = packet.id();
                 if packet_id::is_sip_like(id) {
-                    // The server is already open: close it and start again.
-                    self.drain_and_restart(now, true);
+                    // The server is already open: close it and start again. But a move
+                    // the old session's SIP made (the robot went on after the line was
+                    // lost) waits for the next SIP to confirm it first: closing now would
+                    // leave the pose where the last SIP taken had it.
+                    if self.held.is_some() && self.held_waits < MAX_HELD_WAITS {
+                        self.held_waits += 1;
+                    } else {
+                        self.drain_and_restart(now, true);
+                    }
                 } else if id == packet_id::RESET {
                     self.drain_and_restart(now, false);
                 } else if id != step {
@@ -1145,6 +1156,10 @@ impl Link {
             && dth.unsigned_abs() * 22_500 <= turn
     }
 }
+
+/// SIPs of an open old session that syncing lets through before it closes the session,
+/// for a move held back to be confirmed.
+const MAX_HELD_WAITS: u8 = 3;
 
 /// Slack over the top speed for a SIP's move: 100 mm, and 5° (57 4096ths of a turn).
 const PLAUSIBLE_SLACK_MM: u32 = 100;
@@ -1658,6 +1673,27 @@ mod test {
         run(&mut link, &mut srv, 5000, 6000);
         assert_eq!(link.stats().held_sips, 2);
         assert_eq!(link.robot().pose.x_mm, before + 500 + 18 * 10);
+    }
+
+    #[test]
+    fn a_move_made_while_the_line_was_down_is_kept_across_the_reconnection() {
+        let (mut link, mut srv, before) = connected(3000);
+        // The line goes quiet for 3 s (the link gives the session up) while the robot,
+        // its last command still on, rolls 0.3 m; the controller's session stays open.
+        srv.silent_until = Some(ms(6000));
+        run(&mut link, &mut srv, 3000, 6000);
+        assert!(!link.is_ready());
+        srv.x = srv.x.wrapping_add(300);
+        run_while(&mut link, &mut srv, 6000, 20_000, |l, _| !l.is_ready());
+        assert!(link.is_ready(), "{}", link.state());
+        // The old session's SIPs, seen while syncing, carried the move (held until the
+        // next one agreed) into the pose the new session starts from.
+        let after = link.robot().pose.x_mm;
+        assert!(
+            after >= before + 300 && after < before + 400,
+            "{before} -> {after}"
+        );
+        assert!(link.stats().held_sips >= 1);
     }
 
     #[test]
