@@ -177,6 +177,33 @@ pub enum Fault {
     BadMission(ConsensusError),
 }
 
+impl Fault {
+    /// How many kinds of fault there are (see [`Self::kind`]).
+    pub const KINDS: usize = 6;
+
+    /// A short name of each kind, by [`Self::kind`] (`stale_sip`, ...).
+    pub const KIND_NAMES: [&'static str; Self::KINDS] = [
+        "stale_sip",
+        "stale_sonar",
+        "stall",
+        "pose_jump",
+        "stale_neighbour",
+        "bad_mission",
+    ];
+
+    /// Its kind: 0 to [`Self::KINDS`] − 1, in declaration order (for counting).
+    pub const fn kind(&self) -> usize {
+        match self {
+            Fault::StaleSip => 0,
+            Fault::StaleSonar => 1,
+            Fault::Stall => 2,
+            Fault::PoseJump => 3,
+            Fault::StaleNeighbour => 4,
+            Fault::BadMission(_) => 5,
+        }
+    }
+}
+
 impl core::fmt::Display for Fault {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
@@ -206,6 +233,8 @@ pub struct NodeStats {
     pub frames_out: u32,
     /// Faults entered.
     pub faults: u32,
+    /// Faults entered, by kind ([`Fault::kind`]).
+    pub faults_by_kind: [u32; Fault::KINDS],
 }
 
 /// One robot's brain. See the module documentation.
@@ -737,6 +766,9 @@ impl<R: Real> Node<R> {
     fn enter_fault(&mut self, now: Instant, f: Fault) {
         if self.fault != Some(f) {
             self.stats.faults = self.stats.faults.wrapping_add(1);
+            if let Some(n) = self.stats.faults_by_kind.get_mut(f.kind()) {
+                *n = n.wrapping_add(1);
+            }
             warn!("node: fault: {}", f);
         }
         self.fault = Some(f);

@@ -7,6 +7,7 @@
 //! The families' geometry lives in `host-sim/scenarios/bench/` (written by
 //! `scripts/bench-scenarios.py`); the rooms are `gen room N`'s, one layout per seed.
 
+use std::collections::BTreeMap;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant as WallClock;
@@ -93,6 +94,25 @@ fn fixed(name: &str) -> Result<Scenario, String> {
     Scenario::from_toml(text).map_err(|e| format!("bench scenario {name}: {e}"))
 }
 
+/// The runs of scenarios given by name or path, each a family of its own (its name),
+/// with the noise its file sets, over seeds 1 to `seeds`: one scenario's sweep.
+pub fn scenario_cases(names: &[String], seeds: u64) -> Result<Vec<Case>, String> {
+    let mut out = Vec::new();
+    for name in names {
+        let sc = Scenario::load(name)?;
+        let noisy = sc.noise != Noise::default();
+        for seed in 1..=seeds {
+            out.push(Case {
+                family: sc.name.clone(),
+                scenario: sc.clone(),
+                seed,
+                noisy,
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// The runs of a suite: `noisy_seeds` seeds of every noisy family (and as many room
 /// layouts), 20 room layouts clean (standard suite).
 pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
@@ -169,7 +189,7 @@ pub fn cases(suite: Suite, noisy_seeds: u64) -> Result<Vec<Case>, String> {
         for (layout, noisy) in layouts {
             add(
                 &family,
-                random_room(n, 4, 10.0, layout),
+                random_room(n, 4, 10.0, layout)?,
                 layout..=layout,
                 noisy,
             );
@@ -215,6 +235,8 @@ pub struct RunMetrics {
     pub stops: u32,
     /// Robots reporting Arrived at the end while truly farther than the tolerance.
     pub false_arrivals: usize,
+    /// Faults the robots' firmware entered (each a stop), by kind.
+    pub faults: BTreeMap<&'static str, u32>,
     /// Simulated time, s.
     pub sim_s: f64,
     /// Wall-clock time per robot per 10 ms step, µs.
@@ -310,6 +332,12 @@ fn metrics(
         },
         stops,
         false_arrivals,
+        faults: rep.robots.iter().fold(BTreeMap::new(), |mut all, r| {
+            for (k, n) in &r.faults {
+                *all.entry(*k).or_insert(0) += n;
+            }
+            all
+        }),
         sim_s: end_s,
         wall_us_per_robot_tick: wall_s * 1e6 / (steps * n.max(1) as f64),
     }
@@ -410,6 +438,8 @@ pub struct FamilyRow {
     pub stops: u32,
     /// False arrivals, summed.
     pub false_arrivals: usize,
+    /// Faults by kind, summed.
+    pub faults: BTreeMap<&'static str, u32>,
     /// Mean wall time per robot-tick, µs.
     pub wall_us_per_robot_tick: f64,
 }
@@ -488,6 +518,12 @@ pub fn aggregate(runs: &[RunMetrics]) -> Vec<FamilyRow> {
                 path_ratio: rs.iter().map(|r| r.path_ratio).sum::<f64>() / n,
                 stops: rs.iter().map(|r| r.stops).sum(),
                 false_arrivals: rs.iter().map(|r| r.false_arrivals).sum(),
+                faults: rs.iter().fold(BTreeMap::new(), |mut all, r| {
+                    for (k, n) in &r.faults {
+                        *all.entry(*k).or_insert(0) += n;
+                    }
+                    all
+                }),
                 wall_us_per_robot_tick: rs.iter().map(|r| r.wall_us_per_robot_tick).sum::<f64>()
                     / n,
                 family,
@@ -502,14 +538,14 @@ pub fn aggregate(runs: &[RunMetrics]) -> Vec<FamilyRow> {
 pub fn markdown(rows: &[FamilyRow]) -> String {
     use std::fmt::Write as _;
     let mut s = String::from(
-        "| family | noise | controller | runs | success | contacts | arrived | deadlocked | makespan/ideal (median) | min robot gap m | min obstacle gap m | path/straight | stops | false arrivals | µs/robot-tick |\n\
-         | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+        "| family | noise | controller | runs | success | contacts | arrived | deadlocked | makespan/ideal (median) | min robot gap m | min obstacle gap m | path/straight | stops | false arrivals | faults | µs/robot-tick |\n\
+         | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n",
     );
     let opt = |v: Option<f64>, p: usize| v.map_or("-".into(), |v| format!("{v:.p$}"));
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.0} % | {} | {:.1} % | {} | {} | {} | {} | {:.2} | {} | {} | {:.3} |",
+            "| {} | {} | {} | {} | {:.0} % | {} | {:.1} % | {} | {} | {} | {} | {:.2} | {} | {} | {} | {:.3} |",
             r.family,
             if r.noisy { "noisy" } else { "clean" },
             r.controller,
@@ -524,6 +560,15 @@ pub fn markdown(rows: &[FamilyRow]) -> String {
             r.path_ratio,
             r.stops,
             r.false_arrivals,
+            if r.faults.is_empty() {
+                "-".to_string()
+            } else {
+                r.faults
+                    .iter()
+                    .map(|(k, n)| format!("{k} {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            },
             r.wall_us_per_robot_tick,
         );
     }
@@ -568,7 +613,7 @@ mod tests {
         assert_eq!((count("paper", false), count("paper", true)), (5, 50));
         let models: Vec<&str> = cases
             .iter()
-            .flat_map(|c| c.scenario.robots.iter().map(|r| r.model.as_str()))
+            .flat_map(|c| c.scenario.robots.iter().map(|r| r.model.name()))
             .collect();
         assert!(models.contains(&"p3dx-sh") && models.contains(&"p3at-sh"));
     }

@@ -10,7 +10,6 @@ use std::path::PathBuf;
 use std::time::{Duration as WallDuration, Instant as WallInstant};
 
 use firmware::math::Fx;
-use firmware::model::RobotModel;
 use firmware::node::{Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use protocol::{Phase, PointMm};
@@ -178,7 +177,7 @@ pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
         .iter()
         .find(|r| r.id == id)
         .ok_or(format!("no robot {id} in {}", s.name))?;
-    let model = RobotModel::from_subtype(&r.model).ok_or("unknown model")?;
+    let model = r.model.model();
     let mut cfg = NodeConfig::new(
         id,
         WorldPose {
@@ -194,7 +193,11 @@ pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
         x_mm: (g[0] * 1000.0).round() as i32,
         y_mm: (g[1] * 1000.0).round() as i32,
     });
-    cfg.mode = if s.formation.as_ref().is_some_and(|f| f.mode == "hand") {
+    cfg.mode = if s
+        .formation
+        .as_ref()
+        .is_some_and(|f| f.mode == crate::scenario::FormationMode::Hand)
+    {
         Mode::Hand
     } else {
         Mode::Goal
@@ -406,6 +409,11 @@ pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<Driv
             path_length_m: path,
             time_to_goal_s: arrived_since,
             contacts: 0,
+            phase: format!("{:?}", node.phase()),
+            // (A real robot's true pose is not known here.)
+            false_arrival: false,
+            believed_final: final_pos,
+            faults: crate::report::fault_counts(&s.faults_by_kind),
         }],
         trace,
     })

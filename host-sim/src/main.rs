@@ -65,6 +65,10 @@ enum Cmd {
         /// Only the families whose name starts with this (repeat).
         #[arg(long)]
         family: Vec<String>,
+        /// Instead of the suite: this scenario (a name or a TOML file; repeat), a family
+        /// of its own with the noise its file sets, over seeds 1 to --seeds.
+        #[arg(long)]
+        scenario: Vec<String>,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -259,6 +263,7 @@ fn bench(
     seeds: u64,
     jobs: Option<usize>,
     families: &[String],
+    scenarios: &[String],
     out: &std::path::Path,
 ) -> Result<(), String> {
     use host_sim::bench;
@@ -267,7 +272,11 @@ fn bench(
     } else {
         controllers
     };
-    let mut cases = bench::cases(suite, seeds)?;
+    let mut cases = if scenarios.is_empty() {
+        bench::cases(suite, seeds)?
+    } else {
+        bench::scenario_cases(scenarios, seeds)?
+    };
     if !families.is_empty() {
         cases.retain(|c| families.iter().any(|f| c.family.starts_with(f.as_str())));
         if cases.is_empty() {
@@ -457,8 +466,9 @@ fn main() -> ExitCode {
             seeds,
             jobs,
             family,
+            scenario,
             out,
-        } => bench(suite, controller, seeds, jobs, &family, &out),
+        } => bench(suite, controller, seeds, jobs, &family, &scenario, &out),
         Cmd::List => {
             for (name, text) in scenario::BUILTIN {
                 let desc = Scenario::from_toml(text)
@@ -486,12 +496,11 @@ fn main() -> ExitCode {
                     size,
                     seed,
                 },
-        } => {
-            let sc = scenario::random_room(n, boxes, size, seed);
+        } => scenario::random_room(n, boxes, size, seed).and_then(|sc| {
             toml::to_string(&sc)
                 .map(|t| print!("{t}"))
                 .map_err(|e| e.to_string())
-        }
+        }),
         Cmd::Aria {
             cmd: AriaCmd::Decode { from, hex },
         } => {

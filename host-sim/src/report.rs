@@ -5,6 +5,9 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
+use firmware::node::Fault;
+use protocol::Phase;
+
 use crate::sim::{GOAL_TOL_M, Sim};
 use crate::world::Shape;
 
@@ -32,6 +35,27 @@ pub struct RobotReport {
     pub time_to_goal_s: Option<f64>,
     /// Contacts it began (each lasts until it is 1 cm clear of everything again).
     pub contacts: u32,
+    /// The phase its firmware ended in (`Arrived`, `Driving`, `Fault`, ...).
+    pub phase: String,
+    /// It reported `Arrived` while farther than the tolerance from its goal.
+    pub false_arrival: bool,
+    /// Where its firmware believed it was at the end (its odometry), m.
+    pub believed_final: Option<[f64; 2]>,
+    /// The faults its firmware entered (each a stop), by kind; kinds never entered are
+    /// left out.
+    pub faults: std::collections::BTreeMap<&'static str, u32>,
+}
+
+/// Faults by kind name, the kinds never entered left out.
+pub fn fault_counts(
+    by_kind: &[u32; Fault::KINDS],
+) -> std::collections::BTreeMap<&'static str, u32> {
+    by_kind
+        .iter()
+        .zip(Fault::KIND_NAMES)
+        .filter(|(n, _)| **n > 0)
+        .map(|(n, k)| (k, *n))
+        .collect()
 }
 
 /// The whole report.
@@ -64,6 +88,8 @@ pub struct Report {
     pub radio_frames: [u64; 2],
     /// Serial bytes corrupted or dropped.
     pub serial_faults: u64,
+    /// Robots that reported `Arrived` while farther than the tolerance from their goals.
+    pub false_arrivals: u32,
     /// Robots.
     pub robots: Vec<RobotReport>,
 }
@@ -78,6 +104,8 @@ impl Report {
             .map(|(i, r)| {
                 let p = r.judged_point();
                 let err = r.goal_error_m();
+                let phase = sim.brains[i].phase();
+                let faults = fault_counts(&sim.brains[i].faults_by_kind());
                 RobotReport {
                     id: r.id,
                     model: r.model.subtype.to_string(),
@@ -91,6 +119,12 @@ impl Report {
                     path_length_m: r.path_m,
                     time_to_goal_s: r.reached_at,
                     contacts: r.contacts,
+                    phase: format!("{phase:?}"),
+                    false_arrival: phase == Phase::Arrived && err > GOAL_TOL_M,
+                    believed_final: sim.brains[i]
+                        .believed_pose()
+                        .map(|w| [f64::from(w.x_mm) / 1000.0, f64::from(w.y_mm) / 1000.0]),
+                    faults,
                 }
             })
             .collect();
@@ -123,6 +157,7 @@ impl Report {
             first_avoidance: sim.first_avoidance.map(|(t, d)| [t, d]),
             radio_frames: [sim.radio_sent, sim.radio_delivered],
             serial_faults: sim.serial_faults,
+            false_arrivals: robots.iter().filter(|r| r.false_arrival).count() as u32,
             robots,
         }
     }
@@ -148,6 +183,13 @@ impl Report {
             opt_m(self.min_obstacle_clearance_m),
             self.makespan_s.map_or("-".into(), |t| format!("{t:.1} s")),
         );
+        if self.false_arrivals > 0 {
+            let _ = writeln!(
+                s,
+                "  FALSE ARRIVALS: {} robot(s) report Arrived away from their goals",
+                self.false_arrivals
+            );
+        }
         if let Some([t, d]) = self.first_avoidance {
             let _ = writeln!(s, "  first avoidance at {t:.1} s, robots {d:.2} m apart");
         }
@@ -166,6 +208,10 @@ impl Report {
                 r.time_to_goal_s
                     .map_or("not reached".into(), |t| format!("reached at {t:.1} s")),
             );
+            if !r.faults.is_empty() {
+                let kinds: Vec<String> = r.faults.iter().map(|(k, n)| format!("{k} {n}")).collect();
+                let _ = writeln!(s, "    faults: {}", kinds.join(", "));
+            }
         }
         s
     }

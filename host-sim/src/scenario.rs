@@ -1,7 +1,12 @@
 //! Scenarios as TOML files. The paper's ship under `host-sim/scenarios/` and are built
 //! into the binary, so `host-sim run case1` works from anywhere.
 
+use std::fmt;
+
+use firmware::model::RobotModel;
 use serde::{Deserialize, Serialize};
+
+use crate::world::{Shape, V2, clearance, footprint};
 
 /// A scenario.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -125,7 +130,7 @@ pub struct RobotCfg {
     /// Id, 1..=255; also its number for the speed offset.
     pub id: u8,
     /// `p3dx-sh`, `p3at-sh`, `p3dx` or `p3at`.
-    pub model: String,
+    pub model: ModelName,
     /// Start pose: x m, y m, heading degrees.
     pub start: [f64; 3],
     /// A goal given directly, m.
@@ -136,6 +141,64 @@ pub struct RobotCfg {
     pub front_sonar_only: bool,
 }
 
+/// A robot model by its ARCOS subtype, as scenario files name it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ModelName {
+    /// The P3-DX with millimetre odometry units.
+    #[serde(rename = "p3dx-sh")]
+    P3dxSh,
+    /// The P3-AT with millimetre odometry units.
+    #[serde(rename = "p3at-sh")]
+    P3atSh,
+    /// The original P3-DX (odometry in its own units).
+    #[serde(rename = "p3dx")]
+    P3dx,
+    /// The original P3-AT.
+    #[serde(rename = "p3at")]
+    P3at,
+}
+
+impl ModelName {
+    /// The firmware's model.
+    pub fn model(self) -> &'static RobotModel {
+        match self {
+            ModelName::P3dxSh => &firmware::model::P3DX_SH,
+            ModelName::P3atSh => &firmware::model::P3AT_SH,
+            ModelName::P3dx => &firmware::model::P3DX,
+            ModelName::P3at => &firmware::model::P3AT,
+        }
+    }
+
+    /// The subtype string.
+    pub fn name(self) -> &'static str {
+        self.model().subtype
+    }
+}
+
+/// How the robots of a formation hear each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GraphKind {
+    /// Everyone hears everyone.
+    #[default]
+    Complete,
+    /// Robot 1 → 2 → … → n → 1 (each hears the one before it).
+    Cycle,
+    /// The `edges` listed.
+    Edges,
+}
+
+/// What a formation's consensus agrees on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FormationMode {
+    /// Agree on goals, then drive to them.
+    #[default]
+    Goal,
+    /// Online hand-position consensus.
+    Hand,
+}
+
 /// Goals from consensus.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -143,25 +206,19 @@ pub struct Formation {
     /// Offsets δ_i, m, in robot order.
     pub offsets: Vec<[f64; 2]>,
     /// `complete`, `cycle` (1→2→…→n→1), or `edges`.
-    #[serde(default = "complete")]
-    pub graph: String,
+    #[serde(default)]
+    pub graph: GraphKind,
     /// Edges `[from, to]` by robot id: `to` hears `from` (for `graph = "edges"`).
     #[serde(default)]
     pub edges: Vec<[u8; 2]>,
     /// `goal` (agree on goals, then drive) or `hand` (online hand-position consensus).
-    #[serde(default = "goal_mode")]
-    pub mode: String,
+    #[serde(default)]
+    pub mode: FormationMode,
     /// Hand distance L, m.
     #[serde(default = "hand")]
     pub hand_distance_m: f64,
 }
 
-fn complete() -> String {
-    "complete".into()
-}
-fn goal_mode() -> String {
-    "goal".into()
-}
 fn hand() -> f64 {
     0.1
 }
@@ -197,7 +254,7 @@ pub enum Obstacle {
 }
 
 /// Imperfections.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Noise {
     /// Odometry random scale error per update, fraction (MobileSim: 0.0075).
@@ -264,62 +321,487 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("case3", include_str!("../scenarios/case3.toml")),
 ];
 
+/// What is wrong with a scenario, and where.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ScenarioError {
+    /// The file, or the shipped scenario's name.
+    pub file: String,
+    /// Line and column, from 1, where the text shows it.
+    pub at: Option<(usize, usize)>,
+    /// What is wrong, and what was expected.
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.at {
+            Some((line, col)) => write!(f, "{}:{line}:{col}: {}", self.file, self.message),
+            None => write!(f, "{}: {}", self.file, self.message),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+impl From<ScenarioError> for String {
+    fn from(e: ScenarioError) -> String {
+        e.to_string()
+    }
+}
+
+/// One step of the way to a value in a scenario: a key or a list index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Seg {
+    Key(&'static str),
+    Index(usize),
+}
+
+/// A value that is wrong: where it is, and what is wrong with it.
+pub(crate) struct Bad {
+    path: Vec<Seg>,
+    pub(crate) message: String,
+}
+
+fn bad(path: &[Seg], message: impl Into<String>) -> Bad {
+    Bad {
+        path: path.to_vec(),
+        message: message.into(),
+    }
+}
+
+/// The path as a reader would write it: `robots[2].start`.
+fn path_name(path: &[Seg]) -> String {
+    let mut out = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) if out.is_empty() => out.push_str(k),
+            Seg::Key(k) => {
+                out.push('.');
+                out.push_str(k);
+            }
+            Seg::Index(i) => out.push_str(&format!("[{i}]")),
+        }
+    }
+    out
+}
+
+/// The byte offset where the value at `path` (or the nearest of its parents that has a
+/// place in the text) is written.
+fn offset_of(text: &str, path: &[Seg]) -> Option<usize> {
+    use toml_edit::{Item, Value};
+    enum At<'a> {
+        Item(&'a Item),
+        Table(&'a toml_edit::Table),
+        Value(&'a Value),
+    }
+    let doc = toml_edit::ImDocument::parse(text).ok()?;
+    let mut at = At::Table(doc.as_table());
+    let mut found = None;
+    for seg in path {
+        let next = match (seg, &at) {
+            (Seg::Key(k), At::Table(t)) => t.get_key_value(k).map(|(key, item)| {
+                found = key.span().map(|r| r.start).or(found);
+                At::Item(item)
+            }),
+            (Seg::Key(k), At::Item(item)) => item
+                .as_table_like()
+                .and_then(|t| t.get_key_value(k))
+                .map(|(key, item)| {
+                    found = key.span().map(|r| r.start).or(found);
+                    At::Item(item)
+                }),
+            (Seg::Key(k), At::Value(Value::InlineTable(t))) => {
+                t.get_key_value(k).map(|(key, item)| {
+                    found = key.span().map(|r| r.start).or(found);
+                    At::Item(item)
+                })
+            }
+            (Seg::Index(i), At::Item(Item::ArrayOfTables(a))) => a.get(*i).map(|t| {
+                found = t.span().map(|r| r.start).or(found);
+                At::Table(t)
+            }),
+            (Seg::Index(i), At::Item(Item::Value(Value::Array(a))))
+            | (Seg::Index(i), At::Value(Value::Array(a))) => a.get(*i).map(|v| {
+                found = v.span().map(|r| r.start).or(found);
+                At::Value(v)
+            }),
+            _ => None,
+        };
+        match next {
+            Some(n) => at = n,
+            None => break,
+        }
+    }
+    found
+}
+
+/// Line and column, from 1, of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = text.get(..offset).unwrap_or(text);
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
 impl Scenario {
-    /// Parse TOML.
-    pub fn from_toml(text: &str) -> Result<Scenario, String> {
-        let s: Scenario = toml::from_str(text).map_err(|e| e.to_string())?;
-        s.validate()?;
+    /// Parse TOML (errors name the text `(inline)`).
+    pub fn from_toml(text: &str) -> Result<Scenario, ScenarioError> {
+        Self::from_toml_named(text, "(inline)")
+    }
+
+    /// Parse TOML read from `file` (for the errors), and check every value.
+    pub fn from_toml_named(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
+            file: file.to_string(),
+            at: e.span().map(|r| line_col(text, r.start)),
+            message: e.message().trim_end().to_string(),
+        })?;
+        s.validate().map_err(|b| ScenarioError {
+            file: file.to_string(),
+            at: offset_of(text, &b.path).map(|o| line_col(text, o)),
+            message: if b.path.is_empty() {
+                b.message
+            } else {
+                format!("{}: {}", path_name(&b.path), b.message)
+            },
+        })?;
         Ok(s)
     }
 
     /// Load a shipped scenario by name, or a TOML file by path.
-    pub fn load(name_or_path: &str) -> Result<Scenario, String> {
-        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
-            return Self::from_toml(text);
+    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        if let Some((name, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::from_toml_named(text, name);
         }
-        let text = std::fs::read_to_string(name_or_path).map_err(|e| {
-            format!(
-                "{name_or_path}: not a shipped scenario ({}) and not readable: {e}",
-                names()
-            )
+        let text = std::fs::read_to_string(name_or_path).map_err(|e| ScenarioError {
+            file: name_or_path.to_string(),
+            at: None,
+            message: format!("not a shipped scenario ({}) and not readable: {e}", names()),
         })?;
-        Self::from_toml(&text)
+        Self::from_toml_named(&text, name_or_path)
     }
 
-    fn validate(&self) -> Result<(), String> {
+    /// Check what the types cannot: numbers in range, robots placed where they fit,
+    /// a formation that matches its robots.
+    fn validate(&self) -> Result<(), Bad> {
+        use Seg::{Index, Key};
+        let finite = |path: &[Seg], v: &[f64]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(bad(path, "must be a finite number"))
+            }
+        };
+        let positive = |path: &[Seg], v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(path, format!("must be greater than 0 (is {v})")))
+            }
+        };
+        let at_least_0 = |path: &[Seg], v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(path, format!("must be 0 or more (is {v})")))
+            }
+        };
+        let probability = |path: &[Seg], v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(bad(path, format!("is a probability: 0 to 1 (is {v})")))
+            }
+        };
+        positive(&[Key("time_limit_s")], self.time_limit_s)?;
+        let c = &self.controller;
+        let ctl = |k| [Key("controller"), Key(k)];
+        positive(&ctl("vel_max_m_s"), c.vel_max_m_s)?;
+        positive(&ctl("rot_vel_max_rad_s"), c.rot_vel_max_rad_s)?;
+        positive(&ctl("k_v"), c.k_v)?;
+        positive(&ctl("k_w"), c.k_w)?;
+        at_least_0(&ctl("k_hand"), c.k_hand)?;
+        let n = &self.noise;
+        let noise = |k| [Key("noise"), Key(k)];
+        at_least_0(&noise("odometry_frac"), n.odometry_frac)?;
+        finite(
+            &noise("odometry_drift_rad_per_m"),
+            &[n.odometry_drift_rad_per_m],
+        )?;
+        at_least_0(&noise("sonar_sigma_m"), n.sonar_sigma_m)?;
+        if !(0.0..=90.0).contains(&n.sonar_specular_deg) {
+            return Err(bad(
+                &noise("sonar_specular_deg"),
+                format!(
+                    "must be 0 (off) to 90 degrees (is {})",
+                    n.sonar_specular_deg
+                ),
+            ));
+        }
+        probability(&noise("sonar_dropout"), n.sonar_dropout)?;
+        probability(&noise("serial_corrupt"), n.serial_corrupt)?;
+        probability(&noise("serial_drop"), n.serial_drop)?;
+        probability(&noise("skid_slip"), n.skid_slip)?;
+        let r = &self.radio;
+        let radio = |k| [Key("radio"), Key(k)];
+        at_least_0(&radio("latency_ms"), r.latency_ms)?;
+        at_least_0(&radio("jitter_ms"), r.jitter_ms)?;
+        probability(&radio("loss"), r.loss)?;
+        probability(&radio("duplicate"), r.duplicate)?;
+        at_least_0(&radio("range_m"), r.range_m)?;
+
+        let shapes = self.obstacle_shapes().map_err(|(i, b)| Bad {
+            path: [vec![Key("obstacles"), Index(i)], b.path].concat(),
+            message: b.message,
+        })?;
         if self.robots.is_empty() {
-            return Err("no robots".into());
+            return Err(bad(&[], "no robots: give at least one [[robots]]"));
         }
-        for r in &self.robots {
-            if firmware::model::RobotModel::from_subtype(&r.model).is_none() {
-                return Err(format!("robot {}: unknown model {:?}", r.id, r.model));
-            }
-            if r.id == 0 {
-                return Err("robot id 0 is the operator's".into());
-            }
-        }
-        let mut ids: Vec<u8> = self.robots.iter().map(|r| r.id).collect();
-        ids.sort_unstable();
-        ids.dedup();
         // Ids are one byte on the radio: a crowd of more than 255 reuses them, which is
         // fine as long as robots sharing an id never hear each other (a radio range).
         let crowd = self.formation.is_none() && self.radio.range_m > 0.0;
-        if ids.len() != self.robots.len() && !crowd {
-            return Err(
-                "robot ids must be distinct (or, beyond 255 robots, set a radio range_m)".into(),
-            );
+        let mut first_of_id: [Option<usize>; 256] = [None; 256];
+        let mut footprints: Vec<Shape> = Vec::with_capacity(self.robots.len());
+        for (i, rb) in self.robots.iter().enumerate() {
+            let at = |k| [Key("robots"), Index(i), Key(k)];
+            let who = format!("robot {}", rb.id);
+            if rb.id == 0 {
+                return Err(bad(&at("id"), "0 is the operator's id: use 1 to 255"));
+            }
+            match first_of_id[usize::from(rb.id)] {
+                Some(j) if !crowd => {
+                    return Err(bad(
+                        &at("id"),
+                        format!(
+                            "id {} is also robots[{j}]'s (ids must be distinct; beyond 255 \
+                             robots, set a radio range_m)",
+                            rb.id
+                        ),
+                    ));
+                }
+                Some(_) => {}
+                None => first_of_id[usize::from(rb.id)] = Some(i),
+            }
+            finite(&at("start"), &rb.start)?;
+            let model = rb.model.model();
+            let (x, y, th) = (rb.start[0], rb.start[1], rb.start[2].to_radians());
+            let body = footprint(model, x, y, th);
+            for (j, o) in shapes.iter().enumerate() {
+                if clearance(&body, o) <= 0.0 {
+                    return Err(bad(
+                        &at("start"),
+                        format!(
+                            "{who} starts overlapping obstacles[{j}] ({})",
+                            self.obstacles[j].kind()
+                        ),
+                    ));
+                }
+            }
+            if let Some(g) = rb.goal {
+                finite(&at("goal"), &g)?;
+                // The goal is for the centre: it must be at least the body's half-width
+                // from every obstacle, or the robot can never get there.
+                let half = f64::from(model.footprint_radius_mm.max(model.footprint_half_width_mm))
+                    / 1000.0;
+                let centre = Shape::Circle {
+                    c: V2::new(g[0], g[1]),
+                    r: half,
+                };
+                for (j, o) in shapes.iter().enumerate() {
+                    if clearance(&centre, o) <= 0.0 {
+                        return Err(bad(
+                            &at("goal"),
+                            format!(
+                                "{who}'s goal is within its half-width ({half} m) of \
+                                 obstacles[{j}] ({}): it cannot get there",
+                                self.obstacles[j].kind()
+                            ),
+                        ));
+                    }
+                }
+            }
+            footprints.push(body);
+        }
+        // Robots overlapping at the start (pairs near enough to touch; a grid keeps a
+        // crowd of thousands quick).
+        let mut grid = crate::world::Grid::new(2.0);
+        for (i, f) in footprints.iter().enumerate() {
+            let (c, r) = f.bound();
+            grid.place(i, c, r);
+        }
+        let mut near = Vec::new();
+        for (i, f) in footprints.iter().enumerate() {
+            let (c, r) = f.bound();
+            near.clear();
+            grid.query(c, r, &mut near);
+            for &j in near.iter().filter(|&&j| j < i) {
+                if clearance(f, &footprints[j]) <= 0.0 {
+                    return Err(bad(
+                        &[Key("robots"), Index(i), Key("start")],
+                        format!(
+                            "robot {} starts overlapping robots[{j}] (robot {})",
+                            self.robots[i].id, self.robots[j].id
+                        ),
+                    ));
+                }
+            }
         }
         match &self.formation {
-            None if self.robots.iter().any(|r| r.goal.is_none()) => {
-                Err("robots without a goal need a [formation]".into())
+            None => {
+                if let Some(i) = self.robots.iter().position(|r| r.goal.is_none()) {
+                    return Err(bad(
+                        &[Key("robots"), Index(i)],
+                        format!(
+                            "robot {} has no goal: give it a goal, or give a [formation]",
+                            self.robots[i].id
+                        ),
+                    ));
+                }
             }
-            Some(f) if f.offsets.len() != self.robots.len() => Err("one offset per robot".into()),
-            Some(_) if self.robots.len() > protocol::MAX_ROBOTS => Err(format!(
-                "a formation holds at most {} robots",
-                protocol::MAX_ROBOTS
-            )),
-            _ => Ok(()),
+            Some(f) => self.validate_formation(f)?,
         }
+        Ok(())
+    }
+
+    fn validate_formation(&self, f: &Formation) -> Result<(), Bad> {
+        use Seg::{Index, Key};
+        let at = |k| [Key("formation"), Key(k)];
+        let n = self.robots.len();
+        if n > protocol::MAX_ROBOTS {
+            return Err(bad(
+                &[Key("formation")],
+                format!(
+                    "a formation holds at most {} robots; this scenario has {n} (drop the \
+                     [formation] and give each robot a goal)",
+                    protocol::MAX_ROBOTS
+                ),
+            ));
+        }
+        if f.offsets.len() != n {
+            return Err(bad(
+                &at("offsets"),
+                format!(
+                    "one offset per robot: {} given for {n} robots",
+                    f.offsets.len()
+                ),
+            ));
+        }
+        for (i, o) in f.offsets.iter().enumerate() {
+            if !o.iter().all(|v| v.is_finite()) {
+                return Err(bad(
+                    &[Key("formation"), Key("offsets"), Index(i)],
+                    "must be finite numbers",
+                ));
+            }
+        }
+        if f.mode == FormationMode::Hand
+            && !(f.hand_distance_m.is_finite() && f.hand_distance_m > 0.0)
+        {
+            return Err(bad(
+                &at("hand_distance_m"),
+                format!("must be greater than 0 (is {})", f.hand_distance_m),
+            ));
+        }
+        match f.graph {
+            GraphKind::Edges if f.edges.is_empty() => {
+                return Err(bad(&at("graph"), "graph = \"edges\" needs a list of edges"));
+            }
+            GraphKind::Complete | GraphKind::Cycle if !f.edges.is_empty() => {
+                return Err(bad(
+                    &at("edges"),
+                    "edges are used only with graph = \"edges\"",
+                ));
+            }
+            _ => {}
+        }
+        for (k, e) in f.edges.iter().enumerate() {
+            let path = [Key("formation"), Key("edges"), Index(k)];
+            for id in e {
+                if !self.robots.iter().any(|r| r.id == *id) {
+                    return Err(bad(&path, format!("no robot has id {id}")));
+                }
+            }
+            if e[0] == e[1] {
+                return Err(bad(&path, format!("an edge from robot {} to itself", e[0])));
+            }
+        }
+        Ok(())
+    }
+
+    /// The obstacles as the world's shapes; or the first bad one (its index, and what
+    /// is wrong, relative to it).
+    pub(crate) fn obstacle_shapes(&self) -> Result<Vec<Shape>, (usize, Bad)> {
+        self.obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| o.shape().map_err(|b| (i, b)))
+            .collect()
+    }
+}
+
+impl Obstacle {
+    /// What kind it is, for messages.
+    fn kind(&self) -> &'static str {
+        match self {
+            Obstacle::Box { .. } => "a box",
+            Obstacle::Circle { .. } => "a circle",
+            Obstacle::Wall { .. } => "a wall",
+        }
+    }
+
+    /// Its shape in the world, once its numbers are checked.
+    fn shape(&self) -> Result<Shape, Bad> {
+        use Seg::Key;
+        let finite = |k, v: &[f64]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(bad(&[Key(k)], "must be finite numbers"))
+            }
+        };
+        Ok(match self {
+            Obstacle::Box {
+                center,
+                size,
+                angle_deg,
+            } => {
+                finite("center", center)?;
+                finite("angle_deg", &[*angle_deg])?;
+                if !size.iter().all(|v| v.is_finite() && *v > 0.0) {
+                    return Err(bad(
+                        &[Key("size")],
+                        format!("width and height must be greater than 0 (are {size:?})"),
+                    ));
+                }
+                Shape::rect(
+                    V2::new(center[0], center[1]),
+                    size[0],
+                    size[1],
+                    angle_deg.to_radians(),
+                )
+            }
+            Obstacle::Circle { center, radius } => {
+                finite("center", center)?;
+                if !(radius.is_finite() && *radius > 0.0) {
+                    return Err(bad(
+                        &[Key("radius")],
+                        format!("must be greater than 0 (is {radius})"),
+                    ));
+                }
+                Shape::Circle {
+                    c: V2::new(center[0], center[1]),
+                    r: *radius,
+                }
+            }
+            Obstacle::Wall { from, to } => {
+                finite("from", from)?;
+                finite("to", to)?;
+                if from == to {
+                    return Err(bad(&[Key("to")], "a wall needs two different ends"));
+                }
+                Shape::segment(V2::new(from[0], from[1]), V2::new(to[0], to[1]))
+            }
+        })
     }
 }
 
@@ -341,7 +823,7 @@ pub fn circle_swap(n: usize, radius_m: f64, time_limit_s: f64) -> Scenario {
             let (x, y) = (radius_m * a.cos(), radius_m * a.sin());
             RobotCfg {
                 id: ((i % 255) + 1) as u8,
-                model: "p3dx-sh".into(),
+                model: ModelName::P3dxSh,
                 start: [x, y, (a + std::f64::consts::PI).to_degrees()],
                 goal: Some([-x, -y]),
                 front_sonar_only: false,
@@ -369,10 +851,38 @@ pub fn circle_swap(n: usize, radius_m: f64, time_limit_s: f64) -> Scenario {
 
 /// A random room: walls around a `size_m` square, `boxes` random boxes, and `n` P3-DX /
 /// P3-AT robots with random starts and goals at least 1 m from everything else. The
-/// same seed gives the same room.
-pub fn random_room(n: usize, boxes: usize, size_m: f64, seed: u64) -> Scenario {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+/// same seed gives the same room. A layout that leaves no room for all `n` is drawn
+/// again (from the seed's next random stream); an error says when none fits.
+pub fn random_room(n: usize, boxes: usize, size_m: f64, seed: u64) -> Result<Scenario, String> {
+    use rand::SeedableRng;
+    const ATTEMPTS: u64 = 100;
+    if !(size_m.is_finite() && size_m > 2.0) {
+        return Err(format!(
+            "a room must be more than 2 m across (is {size_m} m)"
+        ));
+    }
+    for attempt in 0..ATTEMPTS {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(attempt);
+        if let Some(s) = room_layout(n, boxes, size_m, seed, &mut rng) {
+            return Ok(s);
+        }
+    }
+    Err(format!(
+        "no layout of {ATTEMPTS} tried fits {n} robots (a start and a goal each, 1 m apart) \
+         and {boxes} boxes in a {size_m} m room: make the room larger, or place fewer"
+    ))
+}
+
+/// One try at [`random_room`]: `None` when not every robot found a start and a goal.
+fn room_layout(
+    n: usize,
+    boxes: usize,
+    size_m: f64,
+    seed: u64,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Option<Scenario> {
+    use rand::Rng;
     let h = size_m / 2.0;
     let mut obstacles = vec![
         Obstacle::Wall {
@@ -412,22 +922,23 @@ pub fn random_room(n: usize, boxes: usize, size_m: f64, seed: u64) -> Scenario {
     };
     for _ in 0..boxes {
         let (w, d): (f64, f64) = (rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.0));
-        if let Some(c) = place(0.5 * w.hypot(d), &mut taken, &mut rng) {
-            obstacles.push(Obstacle::Box {
-                center: c,
-                size: [w, d],
-                angle_deg: rng.gen_range(0.0..90.0),
-            });
-        }
+        let c = place(0.5 * w.hypot(d), &mut taken, rng)?;
+        obstacles.push(Obstacle::Box {
+            center: c,
+            size: [w, d],
+            angle_deg: rng.gen_range(0.0..90.0),
+        });
     }
     let mut robots = Vec::new();
     for i in 0..n {
-        let Some(s) = place(0.4, &mut taken, &mut rng) else {
-            break;
-        };
+        let s = place(0.4, &mut taken, rng)?;
         robots.push(RobotCfg {
             id: ((i % 255) + 1) as u8,
-            model: if i % 3 == 2 { "p3at-sh" } else { "p3dx-sh" }.into(),
+            model: if i % 3 == 2 {
+                ModelName::P3atSh
+            } else {
+                ModelName::P3dxSh
+            },
             start: [s[0], s[1], rng.gen_range(-180.0..180.0)],
             goal: None,
             front_sonar_only: false,
@@ -436,12 +947,9 @@ pub fn random_room(n: usize, boxes: usize, size_m: f64, seed: u64) -> Scenario {
     // Goals: free of obstacles and of each other (not of the starts: robots leave them).
     let mut goal_taken: Vec<([f64; 2], f64)> = taken[..taken.len() - robots.len()].to_vec();
     for r in &mut robots {
-        if let Some(g) = place(0.4, &mut goal_taken, &mut rng) {
-            r.goal = Some(g);
-        }
+        r.goal = Some(place(0.4, &mut goal_taken, rng)?);
     }
-    robots.retain(|r| r.goal.is_some());
-    Scenario {
+    Some(Scenario {
         name: format!("room{n}-{seed}"),
         description: format!(
             "{n} robots in a random {size_m} m room with {boxes} boxes (seed {seed})"
@@ -457,5 +965,5 @@ pub fn random_room(n: usize, boxes: usize, size_m: f64, seed: u64) -> Scenario {
             range_m: 15.0,
             ..RadioCfg::default()
         },
-    }
+    })
 }

@@ -7,7 +7,7 @@
 
 use firmware::math::{Fx, Real};
 use firmware::model::RobotModel;
-use firmware::node::{Controller, Mode, Node, NodeConfig, WorldPose};
+use firmware::node::{Controller, Fault, Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use protocol::{Gains as PGains, Key, MAX_ROBOTS, Mission, Phase, PointMm};
 use rand::Rng;
@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::arcos::{OdometryNoise, SimPioneer};
 use crate::orca::{OrcaBrain, OrcaWorld};
-use crate::scenario::{Algorithm, Obstacle, Scenario};
+use crate::scenario::{Algorithm, FormationMode, GraphKind, Scenario};
 use crate::world::{
     Grid, Shape, StaticGrid, V2, circle_clearance, circle_rays, clearance, footprint,
 };
@@ -45,6 +45,14 @@ pub trait Brain {
     }
     /// The agreed or given goal.
     fn goal(&self) -> Option<PointMm> {
+        None
+    }
+    /// Faults entered so far, by kind (`firmware::node::Fault::kind`).
+    fn faults_by_kind(&self) -> [u32; Fault::KINDS] {
+        [0; Fault::KINDS]
+    }
+    /// Where the firmware believes the robot is (world frame), once it knows.
+    fn believed_pose(&self) -> Option<WorldPose> {
         None
     }
     /// FO of the last avoidance step.
@@ -85,6 +93,12 @@ impl<R: Real> Brain for Node<R> {
     }
     fn goal(&self) -> Option<PointMm> {
         Node::goal(self)
+    }
+    fn faults_by_kind(&self) -> [u32; Fault::KINDS] {
+        self.stats().faults_by_kind
+    }
+    fn believed_pose(&self) -> Option<WorldPose> {
+        Node::pose(self)
     }
     fn front(&self) -> f64 {
         match self.last_nav() {
@@ -769,7 +783,7 @@ pub fn central_goals(s: &Scenario) -> Result<Vec<[f64; 2]>, String> {
     let m = mission(s).ok_or("formation without a mission")?;
     let g = firmware::consensus::Graph::of_mission(&m).map_err(|e| format!("{e:?}"))?;
     let starts: Vec<[f64; 2]> = s.robots.iter().map(|r| [r.start[0], r.start[1]]).collect();
-    if f.mode == "hand" {
+    if f.mode == FormationMode::Hand {
         // Hands start L ahead of the centres; the goals are for the hands.
         let l = f.hand_distance_m;
         let hands: Vec<[f64; 2]> = s
@@ -821,20 +835,20 @@ pub fn mission(s: &Scenario) -> Option<Mission> {
         };
     }
     let slot = |id: u8| s.robots.iter().position(|r| r.id == id);
-    match f.graph.as_str() {
-        "cycle" => {
+    match f.graph {
+        GraphKind::Cycle => {
             for i in 0..n {
                 m.adjacency_milli[(i + 1) % n][i] = 1000;
             }
         }
-        "edges" => {
+        GraphKind::Edges => {
             for e in &f.edges {
                 if let (Some(from), Some(to)) = (slot(e[0]), slot(e[1])) {
                     m.adjacency_milli[to][from] = 1000;
                 }
             }
         }
-        _ => {
+        GraphKind::Complete => {
             for i in 0..n {
                 for j in 0..n {
                     if i != j {
@@ -855,7 +869,7 @@ impl Sim {
         let hand_mode = scenario
             .formation
             .as_ref()
-            .is_some_and(|f| f.mode == "hand");
+            .is_some_and(|f| f.mode == FormationMode::Hand);
         let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
         let c = &scenario.controller;
         let mut robots = Vec::new();
@@ -891,7 +905,7 @@ impl Sim {
             t
         };
         for (i, r) in scenario.robots.iter().enumerate() {
-            let model = RobotModel::from_subtype(&r.model).ok_or("unknown model")?;
+            let model = r.model.model();
             let start = (r.start[0], r.start[1], deg(r.start[2]));
             let mut cfg = NodeConfig::new(
                 r.id,
@@ -922,7 +936,7 @@ impl Sim {
             let hand_m = scenario
                 .formation
                 .as_ref()
-                .filter(|f| f.mode == "hand")
+                .filter(|f| f.mode == FormationMode::Hand)
                 .map(|f| f.hand_distance_m);
             match &mut fleet {
                 Fleet::Fx(v) => v.push(Node::new(cfg)),
@@ -960,28 +974,8 @@ impl Sim {
             });
         }
         let obstacles: Vec<Shape> = scenario
-            .obstacles
-            .iter()
-            .map(|o| match o {
-                Obstacle::Box {
-                    center,
-                    size,
-                    angle_deg,
-                } => Shape::rect(
-                    V2::new(center[0], center[1]),
-                    size[0],
-                    size[1],
-                    deg(*angle_deg),
-                ),
-                Obstacle::Circle { center, radius } => Shape::Circle {
-                    c: V2::new(center[0], center[1]),
-                    r: *radius,
-                },
-                Obstacle::Wall { from, to } => {
-                    Shape::segment(V2::new(from[0], from[1]), V2::new(to[0], to[1]))
-                }
-            })
-            .collect();
+            .obstacle_shapes()
+            .map_err(|(i, b)| format!("obstacles[{i}]: {}", b.message))?;
         if let Fleet::Orca(_, world) = &mut fleet {
             **world = OrcaWorld::new(&obstacles);
         }
@@ -1905,7 +1899,12 @@ mod test {
     fn a_sonar_echo_is_the_nearest_of_casting_at_everything() {
         let (mut fired, mut echoes) = (0, 0);
         let scenarios = (1..=3)
-            .map(|seed| (crate::scenario::random_room(12, 4, 10.0, seed), seed))
+            .map(|seed| {
+                (
+                    crate::scenario::random_room(12, 4, 10.0, seed).unwrap(),
+                    seed,
+                )
+            })
             .chain([(crate::scenario::circle_swap(16, 3.0, 30.0), 1)]);
         for (scenario, seed) in scenarios {
             let mut sim = Sim::new(scenario, seed).unwrap();

@@ -52,14 +52,14 @@ fn rendezvous_reaches_the_consensus_goals() {
 fn cycle_and_unbalanced_graphs() {
     let base = Scenario::load("rendezvous").unwrap();
     let mut cycle = base.clone();
-    cycle.formation.as_mut().unwrap().graph = "cycle".into();
+    cycle.formation.as_mut().unwrap().graph = host_sim::scenario::GraphKind::Cycle;
     let (r, _) = run(cycle, 1);
     assert!(r.success, "{}", r.summary());
     assert_goals(&r, &[[0.5833, 1.9003], [1.3333, 3.1993], [2.0833, 1.9003]]);
     // The cycle plus 1→3 moves the centre (w = (0.5, 0.25, 0.25)).
     let mut unbalanced = base;
     let f = unbalanced.formation.as_mut().unwrap();
-    f.graph = "edges".into();
+    f.graph = host_sim::scenario::GraphKind::Edges;
     f.edges = vec![[1, 2], [2, 3], [3, 1], [1, 3]];
     let (r, _) = run(unbalanced, 1);
     assert!(r.success, "{}", r.summary());
@@ -132,6 +132,37 @@ fn case3_survives_a_bad_serial_line_and_a_lossy_radio() {
         let (r, sim) = run(s, seed);
         assert!(r.success, "seed {seed}: {}", r.summary());
         assert!(sim.serial_faults > 100, "the line really was bad");
+        // Why the robots stopped on the way is in the report: SIPs lost for too long.
+        assert!(
+            r.robots
+                .iter()
+                .any(|r| r.faults.get("stale_sip").is_some_and(|&n| n > 0)),
+            "{:?}",
+            r.robots.iter().map(|r| &r.faults).collect::<Vec<_>>()
+        );
+        assert_eq!(r.false_arrivals, 0);
         assert_goals(&r, &[[2.0833, 1.9003], [1.3333, 3.1993], [0.5833, 1.9003]]);
     }
+}
+
+#[test]
+fn a_false_arrival_is_counted_in_the_report() {
+    // Odometry whose heading drifts 0.05 rad per metre: each robot believes it reached its
+    // goal while it stands 0.6 m off it. The report must say so, not call it a success.
+    let mut s = Scenario::load("case1").unwrap();
+    s.noise.odometry_drift_rad_per_m = 0.05;
+    let (r, _) = run(s, 1);
+    assert!(!r.success);
+    assert_eq!(r.false_arrivals, 2, "{}", r.summary());
+    for robot in &r.robots {
+        assert_eq!(robot.phase, "Arrived");
+        assert!(
+            robot.false_arrival && robot.final_error_m > 0.5,
+            "{robot:?}"
+        );
+    }
+    assert!(r.summary().contains("FALSE ARRIVALS: 2"));
+    // Without the drift, none.
+    let (r, _) = run(Scenario::load("case1").unwrap(), 1);
+    assert!(r.success && r.false_arrivals == 0, "{}", r.summary());
 }
