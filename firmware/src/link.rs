@@ -1083,8 +1083,20 @@ impl Link {
                 motion
             };
             let keepalive = self.cfg.keepalive;
+            // A stop goes out again every cycle until a SIP newer than it shows the
+            // wheels at rest: a stop lost on a bad line would otherwise leave the robot
+            // driving on at its last speed until the keepalive.
+            let at_rest = self.robot.left_vel_mm_s == 0 && self.robot.right_vel_mm_s == 0;
+            let last_sip = self.robot.last_sip;
+            let stop_unconfirmed = |t: Instant| !(at_rest && last_sip.is_some_and(|s| s > t));
+            let cycle = self.cfg.cycle;
+            let stopping = m == Motion::STOP;
             let due = |sent: Option<(i16, Instant)>, want: i16| match sent {
-                Some((v, t)) => v != want || now.saturating_since(t) >= keepalive,
+                Some((v, t)) => {
+                    v != want
+                        || now.saturating_since(t) >= keepalive
+                        || (stopping && now.saturating_since(t) >= cycle && stop_unconfirmed(t))
+                }
                 None => true,
             };
             if due(self.sent_vel, m.vel_mm_s) {
@@ -2037,6 +2049,44 @@ mod test {
                 th_4096: -1948
             }
         );
+    }
+
+    #[test]
+    fn a_stop_goes_out_every_cycle_until_a_sip_shows_the_wheels_at_rest() {
+        let (mut link, mut srv, _) = connected(2000);
+        link.set_motion(
+            ms(2000),
+            Motion {
+                vel_mm_s: 300,
+                rot_vel_deg_s: 0,
+            },
+        );
+        run(&mut link, &mut srv, 2000, 2500);
+        let vels_from = |srv: &FakeServer, from: u64| -> Vec<(u64, i16)> {
+            srv.commands()
+                .into_iter()
+                .filter(|(t, b)| *t >= from && b[3] == 11)
+                .map(|(t, b)| (t, i16::from_le_bytes([b[5], b[6]])))
+                .collect()
+        };
+        // A stop, while the SIPs (the fake controller's wheels turn at 100 mm/s) say the
+        // robot still moves: repeated every 100 ms, not once per 500 ms keepalive (a lost
+        // stop would leave the robot driving on).
+        link.set_motion(ms(2500), Motion::STOP);
+        run(&mut link, &mut srv, 2500, 3000);
+        let stops = vels_from(&srv, 2500);
+        assert!(stops.iter().all(|v| v.1 == 0), "{stops:?}");
+        assert!(stops.len() >= 4, "{stops:?}");
+        // A motion that is not a stop is refreshed at the keepalive only.
+        link.set_motion(
+            ms(3000),
+            Motion {
+                vel_mm_s: 200,
+                rot_vel_deg_s: 0,
+            },
+        );
+        run(&mut link, &mut srv, 3000, 3400);
+        assert_eq!(vels_from(&srv, 3000), vec![(3000, 200)]);
     }
 
     #[test]
