@@ -834,9 +834,16 @@ impl<R: Real> Node<R> {
     /// check all come from the robot actually connected.
     fn adopt_model(&mut self) {
         let model = self.link.robot().model;
-        if model.subtype == self.model.subtype {
-            return;
+        if model.subtype != self.model.subtype {
+            self.rebuild_for(model);
         }
+    }
+
+    /// (Out of line: the new avoider and navigator are built in this frame, which the
+    /// control tick then does not carry.)
+    #[cold]
+    #[inline(never)]
+    fn rebuild_for(&mut self, model: &'static RobotModel) {
         info!("node: model {}", model.subtype);
         self.model = model;
         self.avoider = Self::avoider_for(&self.cfg, model, self.mission.as_ref());
