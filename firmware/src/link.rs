@@ -1074,7 +1074,13 @@ impl Link {
             self.sync_attempts = 0;
             self.resuming = true;
             self.dislodged = false;
-            return self.start_flush(now);
+            self.start_flush(now);
+            // A stop first, in case the controller still listens (a board that stalled
+            // past the timeout, a line that came back): its last command must not go on
+            // while the link resyncs.
+            self.queue(Command::Vel { vel_mm_s: 0 });
+            self.queue(Command::RotVel { rot_vel_deg_s: 0 });
+            return;
         }
         if let Some((motion, at)) = self.setpoint {
             let m = if now.saturating_since(at) > self.cfg.command_timeout {
@@ -2087,6 +2093,40 @@ mod test {
         );
         run(&mut link, &mut srv, 3000, 3400);
         assert_eq!(vels_from(&srv, 3000), vec![(3000, 200)]);
+    }
+
+    #[test]
+    fn a_lost_server_is_told_to_stop_before_the_link_resyncs() {
+        let (mut link, mut srv, _) = connected(2000);
+        for t in (2000..5000).step_by(100) {
+            link.set_motion(
+                ms(t),
+                Motion {
+                    vel_mm_s: 300,
+                    rot_vel_deg_s: 20,
+                },
+            );
+            if t == 2500 {
+                // No SIP from here on (the line, or this board, stalled).
+                srv.silent_until = Some(ms(60_000));
+            }
+            run(&mut link, &mut srv, t, t + 100);
+        }
+        assert!(!link.is_ready());
+        let after_loss: Vec<Vec<u8>> = srv
+            .commands()
+            .into_iter()
+            .filter(|(t, _)| *t >= 4400)
+            .map(|(_, b)| b)
+            .collect();
+        let first_sync = after_loss.iter().position(|b| b[3] == 0).unwrap();
+        let stops = &after_loss[..first_sync];
+        let vel0 = [0xFA, 0xFB, 0x06, 0x0B, 0x3B, 0x00, 0x00, 0x0B, 0x3B];
+        assert!(stops.iter().any(|b| b[..] == vel0), "{after_loss:02X?}");
+        assert!(
+            stops.iter().any(|b| b[3] == 21 && b[5] == 0 && b[6] == 0),
+            "{after_loss:02X?}"
+        );
     }
 
     #[test]
