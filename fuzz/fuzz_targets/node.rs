@@ -34,6 +34,22 @@ impl Script<'_> {
     }
 }
 
+/// Read the Node's bytes as the robot would, keeping the last VEL and RVEL commanded.
+fn track(rx: &mut Receiver, mut bytes: &[u8], vel: &mut i32, rot: &mut i32) {
+    while !bytes.is_empty() {
+        let m = rx.feed(bytes);
+        bytes = &bytes[m..];
+        while let Some(f) = rx.poll() {
+            let f = Frame::new_checked(f.as_bytes()).expect("whole frame");
+            match Command::parse(&f) {
+                Ok(Command::Vel { vel_mm_s }) => *vel = i32::from(vel_mm_s),
+                Ok(Command::RotVel { rot_vel_deg_s }) => *rot = i32::from(rot_vel_deg_s),
+                _ => {}
+            }
+        }
+    }
+}
+
 fn run<R: Real>(cfg: NodeConfig, at: bool, mut s: Script<'_>) {
     let model = if at { &P3AT_SH } else { &P3DX_SH };
     let top_v = i32::from(model.limits.trans_vel_top_mm_s);
@@ -62,19 +78,7 @@ fn run<R: Real>(cfg: NodeConfig, at: bool, mut s: Script<'_>) {
                     to_robot.remove(k);
                 }
                 // What the Node sent, as the robot would read it (before the damage).
-                let mut rest = &out[..n];
-                while !rest.is_empty() {
-                    let m = rx.feed(rest);
-                    rest = &rest[m..];
-                    while let Some(f) = rx.poll() {
-                        let f = Frame::new_checked(f.as_bytes()).expect("whole frame");
-                        match Command::parse(&f) {
-                            Ok(Command::Vel { vel_mm_s }) => vel = i32::from(vel_mm_s),
-                            Ok(Command::RotVel { rot_vel_deg_s }) => rot = i32::from(rot_vel_deg_s),
-                            _ => {}
-                        }
-                    }
-                }
+                track(&mut rx, &out[..n], &mut vel, &mut rot);
                 assert!(
                     vel.abs() <= top_v,
                     "VEL {vel} beyond the model's {top_v} mm/s"
@@ -143,19 +147,7 @@ fn run<R: Real>(cfg: NodeConfig, at: bool, mut s: Script<'_>) {
         if node.phase() == Phase::Fault {
             // The stop went out in the same call that entered the fault.
             let n = node.poll_aria(now, &mut out);
-            let mut rest = &out[..n];
-            while !rest.is_empty() {
-                let m = rx.feed(rest);
-                rest = &rest[m..];
-                while let Some(f) = rx.poll() {
-                    let f = Frame::new_checked(f.as_bytes()).expect("whole frame");
-                    match Command::parse(&f) {
-                        Ok(Command::Vel { vel_mm_s }) => vel = i32::from(vel_mm_s),
-                        Ok(Command::RotVel { rot_vel_deg_s }) => rot = i32::from(rot_vel_deg_s),
-                        _ => {}
-                    }
-                }
-            }
+            track(&mut rx, &out[..n], &mut vel, &mut rot);
             robot.receive(now, &out[..n]);
             assert!(
                 vel == 0 && rot == 0,
