@@ -321,6 +321,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("case3", include_str!("../scenarios/case3.toml")),
 ];
 
+/// How far from the origin anything in a world may be, m (a world's grids are sized
+/// from its extent).
+pub const WORLD_M: f64 = 10_000.0;
+
 /// What is wrong with a scenario, and where.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ScenarioError {
@@ -492,6 +496,16 @@ impl Scenario {
                 Err(bad(path, "must be a finite number"))
             }
         };
+        let place = |path: &[Seg], v: &[f64]| {
+            if v.iter().all(|x| x.abs() <= WORLD_M) {
+                Ok(())
+            } else {
+                Err(bad(
+                    path,
+                    format!("must be a place within {WORLD_M} m of the origin (is {v:?})"),
+                ))
+            }
+        };
         let positive = |path: &[Seg], v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
@@ -583,6 +597,7 @@ impl Scenario {
                 None => first_of_id[usize::from(rb.id)] = Some(i),
             }
             finite(&at("start"), &rb.start)?;
+            place(&at("start"), &rb.start[..2])?;
             let model = rb.model.model();
             let (x, y, th) = (rb.start[0], rb.start[1], rb.start[2].to_radians());
             let body = footprint(model, x, y, th);
@@ -599,6 +614,7 @@ impl Scenario {
             }
             if let Some(g) = rb.goal {
                 finite(&at("goal"), &g)?;
+                place(&at("goal"), &g)?;
                 // The goal is for the centre: it must be at least the body's half-width
                 // from every obstacle, or the robot can never get there.
                 let half = f64::from(model.footprint_radius_mm.max(model.footprint_half_width_mm))
@@ -753,10 +769,13 @@ impl Obstacle {
     fn shape(&self) -> Result<Shape, Bad> {
         use Seg::Key;
         let finite = |k, v: &[f64]| {
-            if v.iter().all(|x| x.is_finite()) {
+            if v.iter().all(|x| x.is_finite() && x.abs() <= WORLD_M) {
                 Ok(())
             } else {
-                Err(bad(&[Key(k)], "must be finite numbers"))
+                Err(bad(
+                    &[Key(k)],
+                    format!("must be finite numbers within {WORLD_M} m (are {v:?})"),
+                ))
             }
         };
         Ok(match self {
@@ -766,11 +785,19 @@ impl Obstacle {
                 angle_deg,
             } => {
                 finite("center", center)?;
-                finite("angle_deg", &[*angle_deg])?;
-                if !size.iter().all(|v| v.is_finite() && *v > 0.0) {
+                if !angle_deg.is_finite() {
+                    return Err(bad(&[Key("angle_deg")], "must be a finite number"));
+                }
+                if !size
+                    .iter()
+                    .all(|v| v.is_finite() && *v > 0.0 && *v <= WORLD_M)
+                {
                     return Err(bad(
                         &[Key("size")],
-                        format!("width and height must be greater than 0 (are {size:?})"),
+                        format!(
+                            "width and height must be greater than 0 and at most {WORLD_M} m \
+                             (are {size:?})"
+                        ),
                     ));
                 }
                 Shape::rect(
@@ -782,10 +809,10 @@ impl Obstacle {
             }
             Obstacle::Circle { center, radius } => {
                 finite("center", center)?;
-                if !(radius.is_finite() && *radius > 0.0) {
+                if !(radius.is_finite() && *radius > 0.0 && *radius <= WORLD_M) {
                     return Err(bad(
                         &[Key("radius")],
-                        format!("must be greater than 0 (is {radius})"),
+                        format!("must be greater than 0 and at most {WORLD_M} m (is {radius})"),
                     ));
                 }
                 Shape::Circle {

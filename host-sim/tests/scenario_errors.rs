@@ -146,7 +146,15 @@ const CASES: &[Case] = &[
         from: "type = \"box\"\ncenter = [3.0, 2.0]\nsize = [0.5, 0.5]",
         to: "type = \"circle\"\ncenter = [3.0, 2.0]\nradius = -1.0",
         at: "22:1",
-        says: "obstacles[0].radius: must be greater than 0 (is -1)",
+        says: "obstacles[0].radius: must be greater than 0 and at most 10000 m (is -1)",
+    },
+    Case {
+        // (Found by the fuzzer: the world's grids are sized from its extent.)
+        name: "start-beyond-the-world",
+        from: "start = [0.0, 0.0, 0.0]",
+        to: "start = [1.1e27, 0.0, 0.0]",
+        at: "7:1",
+        says: "robots[0].start: must be a place within 10000 m of the origin",
     },
     Case {
         name: "wall-of-one-point",
