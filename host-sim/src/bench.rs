@@ -332,12 +332,7 @@ fn metrics(
         },
         stops,
         false_arrivals,
-        faults: rep.robots.iter().fold(BTreeMap::new(), |mut all, r| {
-            for (k, n) in &r.faults {
-                *all.entry(*k).or_insert(0) += n;
-            }
-            all
-        }),
+        faults: sum_faults(rep.robots.iter().map(|r| &r.faults)),
         sim_s: end_s,
         wall_us_per_robot_tick: wall_s * 1e6 / (steps * n.max(1) as f64),
     }
@@ -444,6 +439,17 @@ pub struct FamilyRow {
     pub wall_us_per_robot_tick: f64,
 }
 
+/// Fault counts by kind, summed.
+fn sum_faults<'a>(
+    counts: impl Iterator<Item = &'a BTreeMap<&'static str, u32>>,
+) -> BTreeMap<&'static str, u32> {
+    let mut all = BTreeMap::new();
+    for (k, n) in counts.flatten() {
+        *all.entry(*k).or_insert(0) += n;
+    }
+    all
+}
+
 fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
         return None;
@@ -518,12 +524,7 @@ pub fn aggregate(runs: &[RunMetrics]) -> Vec<FamilyRow> {
                 path_ratio: rs.iter().map(|r| r.path_ratio).sum::<f64>() / n,
                 stops: rs.iter().map(|r| r.stops).sum(),
                 false_arrivals: rs.iter().map(|r| r.false_arrivals).sum(),
-                faults: rs.iter().fold(BTreeMap::new(), |mut all, r| {
-                    for (k, n) in &r.faults {
-                        *all.entry(*k).or_insert(0) += n;
-                    }
-                    all
-                }),
+                faults: sum_faults(rs.iter().map(|r| &r.faults)),
                 wall_us_per_robot_tick: rs.iter().map(|r| r.wall_us_per_robot_tick).sum::<f64>()
                     / n,
                 family,

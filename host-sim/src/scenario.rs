@@ -403,19 +403,14 @@ fn offset_of(text: &str, path: &[Seg]) -> Option<usize> {
     let mut found = None;
     for seg in path {
         let next = match (seg, &at) {
-            (Seg::Key(k), At::Table(t)) => t.get_key_value(k).map(|(key, item)| {
-                found = key.span().map(|r| r.start).or(found);
-                At::Item(item)
-            }),
-            (Seg::Key(k), At::Item(item)) => item
-                .as_table_like()
-                .and_then(|t| t.get_key_value(k))
-                .map(|(key, item)| {
-                    found = key.span().map(|r| r.start).or(found);
-                    At::Item(item)
-                }),
-            (Seg::Key(k), At::Value(Value::InlineTable(t))) => {
-                t.get_key_value(k).map(|(key, item)| {
+            (Seg::Key(k), _) => {
+                let table: Option<&dyn toml_edit::TableLike> = match at {
+                    At::Table(t) => Some(t),
+                    At::Item(item) => item.as_table_like(),
+                    At::Value(Value::InlineTable(t)) => Some(t),
+                    At::Value(_) => None,
+                };
+                table.and_then(|t| t.get_key_value(k)).map(|(key, item)| {
                     found = key.span().map(|r| r.start).or(found);
                     At::Item(item)
                 })
