@@ -27,6 +27,8 @@
 //!   the only place with transcendental functions.
 //! * [`node`]: one robot's whole brain, the only thing a board or host-sim calls.
 //! * [`time`]: `Instant` and `Duration` values; the firmware never reads a clock.
+//! * [`boot`]: the boot counter in flash that gives the radio's epoch (a board runs it
+//!   once at power-up).
 //!
 //! Nothing here panics on any input: every decoder returns a typed error.
 #![cfg_attr(not(test), no_std)]
@@ -37,6 +39,7 @@
 mod fmt;
 
 pub mod avoid;
+pub mod boot;
 pub mod consensus;
 pub mod control;
 pub mod link;

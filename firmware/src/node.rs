@@ -226,11 +226,16 @@ pub struct NodeStats {
     pub frames_in: u32,
     /// Radio frames refused (integrity, tag, replay, ...).
     pub frames_refused: u32,
+    /// Radio frames refused, by cause ([`protocol::Error::index`]; the `unwanted` slot
+    /// stays 0: those are [`Self::frames_ignored`]).
+    pub refused_by_cause: [u32; protocol::Error::KINDS],
     /// Radio frames dropped unauthenticated: from robots outside this robot's mission
     /// (with `nav`, those too far away to matter, or whose state is not newer).
     pub frames_ignored: u32,
     /// Radio frames sent.
     pub frames_out: u32,
+    /// Frames [`Node::poll_radio`] could not seal (each one also returned as an error).
+    pub seal_errors: u32,
     /// Faults entered.
     pub faults: u32,
     /// Faults entered, by kind ([`Fault::kind`]).
@@ -520,8 +525,10 @@ impl<R: Real> Node<R> {
                 self.stats.frames_ignored = self.stats.frames_ignored.wrapping_add(1);
                 return;
             }
-            Err(_) => {
+            Err(e) => {
                 self.stats.frames_refused = self.stats.frames_refused.wrapping_add(1);
+                let by = &mut self.stats.refused_by_cause[e.index()];
+                *by = by.wrapping_add(1);
                 return;
             }
         };
@@ -591,24 +598,44 @@ impl<R: Real> Node<R> {
     }
 
     /// Write the next radio frame to send now, if any; return its length.
-    pub fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize> {
+    ///
+    /// # Errors
+    ///
+    /// [`protocol::Error::BufferTooSmall`] when `out` is shorter than
+    /// [`protocol::MAX_FRAME_LEN`]: nothing is taken from the queue, so the frame is still
+    /// due on the next call with a large enough buffer. Any other sealing error is returned
+    /// too and counted in [`NodeStats::seal_errors`] (with a full-size buffer there is none).
+    pub fn poll_radio(
+        &mut self,
+        now: Instant,
+        out: &mut [u8],
+    ) -> Result<Option<usize>, protocol::Error> {
+        if out.len() < protocol::MAX_FRAME_LEN {
+            self.stats.seal_errors = self.stats.seal_errors.wrapping_add(1);
+            return Err(protocol::Error::BufferTooSmall);
+        }
         self.ensure_started(now);
         self.poll(now);
         // One frame per call: a consensus round first, then our state when it is due.
         let msg = if let Some(g) = self.agreement.as_mut().and_then(|a| a.poll_message(now)) {
             Message::ConsensusGoal(g)
         } else if now >= self.state_due() {
-            self.state_sent = Some((now, self.phase));
             Message::NeighbourState(self.state_message(now))
         } else {
-            return None;
+            return Ok(None);
         };
         match self.radio.seal(&msg, out) {
             Ok(n) => {
+                if let Message::NeighbourState(_) = msg {
+                    self.state_sent = Some((now, self.phase));
+                }
                 self.stats.frames_out = self.stats.frames_out.wrapping_add(1);
-                Some(n)
+                Ok(Some(n))
             }
-            Err(_) => None,
+            Err(e) => {
+                self.stats.seal_errors = self.stats.seal_errors.wrapping_add(1);
+                Err(e)
+            }
         }
     }
 
@@ -1090,7 +1117,7 @@ impl<R: Real> Node<R> {
 mod test {
     use super::*;
     use crate::math::Fx;
-    use protocol::MAX_FRAME_LEN;
+    use protocol::{HEADER_LEN, MAX_FRAME_LEN};
 
     fn node(id: u8, x_mm: i32, controller: Controller) -> Node<Fx> {
         let start = WorldPose {
@@ -1109,7 +1136,10 @@ mod test {
         let mut buf = [0u8; MAX_FRAME_LEN];
         (from_ms..from_ms + ms)
             .step_by(10)
-            .filter(|&t| n.poll_radio(Instant::from_millis(t), &mut buf).is_some())
+            .filter(|&t| {
+                n.poll_radio(Instant::from_millis(t), &mut buf)
+                    .is_ok_and(|f| f.is_some())
+            })
             .count()
     }
 
@@ -1137,6 +1167,52 @@ mod test {
         );
     }
 
+    /// A radio buffer too small for a frame is an error, counted, and takes nothing from
+    /// the queue: the state it would have carried goes out with the next good buffer.
+    #[test]
+    fn a_small_radio_buffer_is_an_error_and_loses_nothing() {
+        let mut n = node(1, 1000, Controller::Paper);
+        let t0 = Instant::from_millis(0);
+        let mut small = [0u8; MAX_FRAME_LEN - 1];
+        assert_eq!(
+            n.poll_radio(t0, &mut small),
+            Err(protocol::Error::BufferTooSmall)
+        );
+        assert_eq!((n.stats().seal_errors, n.stats().frames_out), (1, 0));
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let len = n.poll_radio(t0, &mut buf).ok().flatten();
+        assert!(len.is_some(), "the state is still due");
+        assert_eq!(n.stats().frames_out, 1);
+    }
+
+    /// Refused frames are counted by cause: damaged bytes, a forged tag (replays: in
+    /// `tests/tests/reboot.rs`, between mission peers).
+    #[test]
+    fn refused_frames_are_counted_by_cause() {
+        let t0 = Instant::from_millis(0);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let mut other = node(2, 1500, Controller::Nav);
+        let len = other.poll_radio(t0, &mut buf).ok().flatten().unwrap_or(0);
+        let good = buf;
+        let mut me = node(1, 0, Controller::Nav);
+        let mut damaged = good;
+        damaged[HEADER_LEN] ^= 0x40;
+        me.handle_radio(t0, &damaged[..len]);
+        let mut forger = node(2, 1500, Controller::Nav);
+        forger.cfg.key = Key([7; 32]);
+        let mut forger = Node::<Fx>::new(forger.cfg);
+        let flen = forger.poll_radio(t0, &mut buf).ok().flatten().unwrap_or(0);
+        me.handle_radio(t0, &buf[..flen]);
+        me.handle_radio(t0, &good[..len]);
+        // A second copy is not newer than the first: `nav` drops it unchecked.
+        me.handle_radio(t0, &good[..len]);
+        let by = me.stats().refused_by_cause;
+        assert_eq!(by[protocol::Error::BadIntegrity.index()], 1, "{by:?}");
+        assert_eq!(by[protocol::Error::BadTag.index()], 1, "{by:?}");
+        assert_eq!(me.stats().frames_refused, 2);
+        assert_eq!((me.stats().frames_in, me.stats().frames_ignored), (1, 1));
+    }
+
     /// `nav` hears robots outside any mission when they are near, only their newer
     /// states, and then sends its own state at the state rate; `paper` ignores them.
     #[test]
@@ -1144,7 +1220,7 @@ mod test {
         let mut buf = [0u8; MAX_FRAME_LEN];
         let t0 = Instant::from_millis(0);
         let mut other = node(2, 1500, Controller::Nav);
-        let len = other.poll_radio(t0, &mut buf).unwrap_or(0);
+        let len = other.poll_radio(t0, &mut buf).ok().flatten().unwrap_or(0);
         let frame = &buf[..len];
 
         let mut me = node(1, 0, Controller::Nav);

@@ -143,7 +143,8 @@ fn run<R: Real>(cfg: NodeConfig, at: bool, mut s: Script<'_>) {
                 node.handle_aria(now, &bytes);
             }
         }
-        while node.poll_radio(now, &mut out).is_some() {}
+        // A full-size buffer: sealing never fails.
+        while node.poll_radio(now, &mut out).expect("radio").is_some() {}
         if node.phase() == Phase::Fault {
             // The stop went out in the same call that entered the fault.
             let n = node.poll_aria(now, &mut out);

@@ -293,7 +293,10 @@ pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<Driv
                 port.set_baud_code(code)?;
             }
         }
-        while let Some(n) = node.poll_radio(now, &mut buf) {
+        while let Some(n) = node
+            .poll_radio(now, &mut buf)
+            .map_err(|e| format!("radio: {e}"))?
+        {
             if let Some(u) = &udp {
                 for p in &opts.peers {
                     let _ = u.send_to(&buf[..n], p);

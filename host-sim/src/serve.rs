@@ -64,12 +64,22 @@ impl Brain for External {
             r.frames_out += 1;
         }
     }
-    fn poll_radio(&mut self, _now: Instant, out: &mut [u8]) -> Option<usize> {
+    fn poll_radio(
+        &mut self,
+        _now: Instant,
+        out: &mut [u8],
+    ) -> Result<Option<usize>, protocol::Error> {
         let mut r = self.radio.borrow_mut();
-        let f = r.to_air.pop_front()?;
-        let n = f.len().min(out.len());
-        out[..n].copy_from_slice(&f[..n]);
-        Some(n)
+        let Some(f) = r.to_air.front() else {
+            return Ok(None);
+        };
+        let dst = out
+            .get_mut(..f.len())
+            .ok_or(protocol::Error::BufferTooSmall)?;
+        dst.copy_from_slice(f);
+        let n = f.len();
+        r.to_air.pop_front();
+        Ok(Some(n))
     }
     fn handle_aria(&mut self, _now: Instant, bytes: &[u8]) {
         self.pipe.borrow_mut().to_client.extend_from_slice(bytes);
@@ -363,6 +373,11 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
         loop {
             match decoder.feed(input) {
                 Feed::Consumed => break,
+                // A frame longer than any the protocol seals is garbage, not for the air.
+                Feed::Frame { frame, rest } if frame.len() > protocol::MAX_FRAME_LEN => {
+                    *bad += 1;
+                    input = rest;
+                }
                 Feed::Frame { frame, rest } => {
                     r.to_air.push_back(frame.to_vec());
                     r.frames_in += 1;

@@ -39,9 +39,13 @@ pub trait Brain {
     fn poll_at(&self) -> Instant;
     /// One radio frame (a brain without a radio ignores it).
     fn handle_radio(&mut self, _now: Instant, _frame: &[u8]) {}
-    /// A radio frame to send.
-    fn poll_radio(&mut self, _now: Instant, _out: &mut [u8]) -> Option<usize> {
-        None
+    /// A radio frame to send (as `firmware::node::Node::poll_radio`).
+    fn poll_radio(
+        &mut self,
+        _now: Instant,
+        _out: &mut [u8],
+    ) -> Result<Option<usize>, protocol::Error> {
+        Ok(None)
     }
     /// The agreed or given goal.
     fn goal(&self) -> Option<PointMm> {
@@ -85,7 +89,11 @@ impl<R: Real> Brain for Node<R> {
     fn poll_aria(&mut self, now: Instant, out: &mut [u8]) -> usize {
         Node::poll_aria(self, now, out)
     }
-    fn poll_radio(&mut self, now: Instant, out: &mut [u8]) -> Option<usize> {
+    fn poll_radio(
+        &mut self,
+        now: Instant,
+        out: &mut [u8],
+    ) -> Result<Option<usize>, protocol::Error> {
         Node::poll_radio(self, now, out)
     }
     fn phase(&self) -> Phase {
@@ -1106,6 +1114,7 @@ impl Sim {
     pub fn step(&mut self) {
         let now = Instant::from_millis(self.now_ms);
         let dt = STEP_MS as f64 / 1000.0;
+        const _: () = assert!(protocol::MAX_FRAME_LEN <= 512);
         let mut buf = [0u8; 512];
         // The neighbour lists hold for this whole step (it moves no one more than their margin).
         self.update_neighbours();
@@ -1129,7 +1138,9 @@ impl Sim {
                 let bytes = self.serial(&buf[..n]);
                 self.robots[i].pioneer.receive(now, &bytes);
             }
-            while let Some(n) = self.brains[i].poll_radio(now, &mut buf) {
+            // The buffer holds any frame (asserted below), so no error stops this loop
+            // early; a Node counts any in its `seal_errors`.
+            while let Ok(Some(n)) = self.brains[i].poll_radio(now, &mut buf) {
                 self.broadcast(i, &buf[..n]);
             }
             self.due[i] = self.brains[i].poll_at();

@@ -67,6 +67,43 @@ pub enum Error {
     Unwanted,
 }
 
+impl Error {
+    /// How many kinds there are (for counting refusals by cause).
+    pub const KINDS: usize = 11;
+
+    /// A short name of each kind, by [`Self::index`] (`bad_tag`, `replayed`, ...).
+    pub const NAMES: [&'static str; Self::KINDS] = [
+        "truncated",
+        "oversized",
+        "bad_integrity",
+        "bad_tag",
+        "replayed",
+        "unknown_version",
+        "unknown_kind",
+        "malformed",
+        "buffer_too_small",
+        "too_many_peers",
+        "unwanted",
+    ];
+
+    /// Its index: 0 to [`Self::KINDS`] − 1, in declaration order.
+    pub const fn index(&self) -> usize {
+        match self {
+            Error::Truncated => 0,
+            Error::Oversized => 1,
+            Error::BadIntegrity => 2,
+            Error::BadTag => 3,
+            Error::Replayed => 4,
+            Error::UnknownVersion => 5,
+            Error::UnknownKind => 6,
+            Error::Malformed => 7,
+            Error::BufferTooSmall => 8,
+            Error::TooManyPeers => 9,
+            Error::Unwanted => 10,
+        }
+    }
+}
+
 impl core::fmt::Display for Error {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(match self {

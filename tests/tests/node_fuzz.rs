@@ -42,7 +42,7 @@ fn drive<R: Real>(chunks: &[(u16, bool, Vec<u8>)]) {
             node.handle_aria(now, bytes);
         }
         node.poll_aria(now, &mut out);
-        while node.poll_radio(now, &mut out).is_some() {}
+        while node.poll_radio(now, &mut out).unwrap().is_some() {}
         let _ = node.poll_at();
     }
 }
@@ -111,7 +111,7 @@ fn drive_sips<R: Real>(sips: &[RandomSip]) {
         let n = sip.emit(&mut buf).unwrap();
         node.handle_aria(now, &buf[..n]);
         node.poll_aria(now, &mut out);
-        while node.poll_radio(now, &mut out).is_some() {}
+        while node.poll_radio(now, &mut out).unwrap().is_some() {}
     }
 }
 

@@ -74,7 +74,7 @@ impl Bench {
         if self.line_up {
             self.node.handle_aria(now, &out);
         }
-        while let Some(n) = self.node.poll_radio(now, &mut buf) {
+        while let Some(n) = self.node.poll_radio(now, &mut buf).unwrap() {
             if let Ok((_, Message::NeighbourState(s))) = self.operator.open(&buf[..n]) {
                 self.states.push((self.t, s.phase));
             }

@@ -83,7 +83,7 @@ fn drive(
         if n > 0 {
             sock.write_all(&buf[..n]).unwrap();
         }
-        while node.poll_radio(now, &mut buf).is_some() {}
+        while node.poll_radio(now, &mut buf).unwrap().is_some() {}
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -219,7 +219,7 @@ fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
         }
         let n = node.poll_aria(now, &mut buf);
         aria.write_all(&buf[..n]).unwrap();
-        while let Some(n) = node.poll_radio(now, &mut buf) {
+        while let Some(n) = node.poll_radio(now, &mut buf).unwrap() {
             let m = encode_stream(&buf[..n], &mut enc).unwrap();
             radio.write_all(&enc[..m]).unwrap();
         }

@@ -125,7 +125,8 @@ fn main() -> ! {
         // Firmware → Pioneer, firmware → radio.
         let n = node.poll_aria(now, &mut buf);
         pioneer.write_full_blocking(&buf[..n]);
-        while let Some(n) = node.poll_radio(now, &mut frame) {
+        // `frame` is full-size, so sealing cannot fail (the Node counts it if it did).
+        while let Ok(Some(n)) = node.poll_radio(now, &mut frame) {
             if let Ok(m) = encode_stream(&frame[..n], &mut stream) {
                 radio.write_full_blocking(&stream[..m]);
             }

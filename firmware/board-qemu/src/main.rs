@@ -182,9 +182,18 @@ fn main() -> ! {
         // Out: ARIA commands, then radio frames (one per call).
         let m = node.poll_aria(now, &mut buf);
         pioneer.write_all(buf.get(..m).unwrap_or_default());
-        while let Some(n) = node.poll_radio(now, &mut frame) {
-            if let Ok(k) = encode_stream(frame.get(..n).unwrap_or_default(), &mut enc) {
-                radio.write_all(enc.get(..k).unwrap_or_default());
+        loop {
+            match node.poll_radio(now, &mut frame) {
+                Ok(Some(n)) => {
+                    if let Ok(k) = encode_stream(frame.get(..n).unwrap_or_default(), &mut enc) {
+                        radio.write_all(enc.get(..k).unwrap_or_default());
+                    }
+                }
+                Ok(None) => break,
+                Err(error) => {
+                    defmt::error!("radio: cannot seal a frame ({})", error);
+                    break;
+                }
             }
         }
         while let Some(e) = node.take_link_event() {
