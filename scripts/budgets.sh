@@ -60,6 +60,12 @@ for target in thumbv6m-none-eabi thumbv7em-none-eabihf; do
 done
 # The board binaries themselves (release): flash, static RAM, panic entries left.
 (cd firmware/board-qemu && cargo build --release -q --bin board-qemu --target-dir target)
+# The Pico build needs a fleet key; for a size measurement any throwaway key will do.
+if [ -z "${PIONEER_FLEET_KEY_FILE:-}" ]; then
+  mkdir -p target
+  head -c 32 /dev/urandom > target/throwaway-fleet.key
+  export PIONEER_FLEET_KEY_FILE="$PWD/target/throwaway-fleet.key"
+fi
 (cd firmware/board-pico && cargo build --release -q --target-dir target)
 for b in board-qemu:firmware/board-qemu/target/thumbv7em-none-eabihf/release/board-qemu \
          board-pico:firmware/board-pico/target/thumbv6m-none-eabi/release/board-pico; do

@@ -39,6 +39,9 @@ pub enum BootError {
     BadRegion,
     /// The highest epoch is already `u16::MAX`: a new fleet key is needed.
     Exhausted,
+    /// The record did not read back after programming (worn or protected flash): the
+    /// epoch must not be used.
+    Unconfirmed,
 }
 
 impl core::fmt::Display for BootError {
@@ -46,6 +49,7 @@ impl core::fmt::Display for BootError {
         f.write_str(match self {
             BootError::BadRegion => "the boot log region is not two or more whole sectors",
             BootError::Exhausted => "the boot counter is at its limit: rekey the fleet",
+            BootError::Unconfirmed => "the boot counter's record did not read back",
         })
     }
 }
@@ -129,9 +133,9 @@ pub fn plan(region: &[u8]) -> Result<Plan, BootError> {
     let sector = at / PAGES_PER_SECTOR;
     let sector_end = (sector + 1) * PAGES_PER_SECTOR;
     let blank = |i: usize| {
-        region[i * PAGE_LEN..(i + 1) * PAGE_LEN]
-            .iter()
-            .all(|&b| b == 0xFF)
+        region
+            .get(i * PAGE_LEN..(i + 1) * PAGE_LEN)
+            .is_some_and(|p| p.iter().all(|&b| b == 0xFF))
     };
     // The next blank page in the same sector (a page cut short by power loss is skipped),
     // else the next sector, erased.

@@ -4,15 +4,16 @@
 //! robot, form the fleet. Prints the robot's phase, pose and goal as it goes, and writes
 //! a JSON report and a CSV trace.
 
+use std::collections::BTreeMap;
 use std::io::{ErrorKind, Read, Write};
-use std::net::{TcpStream, UdpSocket};
-use std::path::PathBuf;
+use std::net::{TcpStream, ToSocketAddrs, UdpSocket};
+use std::path::{Path, PathBuf};
 use std::time::{Duration as WallDuration, Instant as WallInstant};
 
 use firmware::math::Fx;
 use firmware::node::{Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
-use protocol::{Phase, PointMm};
+use protocol::{Key, Phase, PointMm};
 use serde::Serialize;
 
 use crate::aria::hex;
@@ -29,6 +30,52 @@ pub enum Endpoint {
     Serial(String, u32),
 }
 
+impl Endpoint {
+    /// True for a robot that may be real: a serial port, or a TCP endpoint that is not
+    /// (or does not resolve to) loopback only.
+    pub fn may_be_real(&self) -> bool {
+        match self {
+            Endpoint::Serial(..) => true,
+            Endpoint::Tcp(addr) => match addr.to_socket_addrs() {
+                Ok(mut all) => !all.all(|a| a.ip().is_loopback()),
+                Err(_) => true,
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Endpoint::Tcp(a) => write!(f, "TCP {a}"),
+            Endpoint::Serial(p, b) => write!(f, "serial port {p} at {b} baud"),
+        }
+    }
+}
+
+/// The radio key for driving `endpoint`: the key file's, or the public simulation key
+/// ([`SIM_KEY`]) when there is no key file and the robot is on loopback (a simulator).
+///
+/// # Errors
+///
+/// A key file that cannot be read or holds no key (or the public test key); no key file
+/// for a robot that may be real ([`Endpoint::may_be_real`]): the public key would let
+/// anyone on the radio steer it.
+pub fn fleet_key(endpoint: &Endpoint, key_file: Option<&Path>) -> Result<Key, String> {
+    match key_file {
+        Some(path) => {
+            let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            Key::from_file(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+        }
+        None if endpoint.may_be_real() => Err(format!(
+            "refusing to drive {endpoint} with the public simulation key, which \
+             authenticates nothing: pass --key-file FILE with the fleet's key (the file the \
+             robots were built with, PIONEER_FLEET_KEY_FILE)"
+        )),
+        None => Ok(SIM_KEY),
+    }
+}
+
 /// Options of `drive`.
 #[derive(Debug, Clone)]
 pub struct DriveOptions {
@@ -38,6 +85,8 @@ pub struct DriveOptions {
     pub id: u8,
     /// The Pioneer.
     pub endpoint: Endpoint,
+    /// The fleet's radio key ([`fleet_key`] chooses it).
+    pub key: Key,
     /// UDP address to receive neighbour frames on.
     pub udp_listen: Option<String>,
     /// UDP addresses to send our frames to.
@@ -76,6 +125,9 @@ pub struct DriveReport {
     pub real_time_factor: f64,
     /// Radio frames in / refused / out.
     pub radio_frames: [u32; 3],
+    /// Radio frames refused, by cause (`bad_tag`, `replayed`, `bad_integrity`, ...; only
+    /// the causes seen), and frames from senders outside the mission (`unknown_sender`).
+    pub radio_refused: BTreeMap<&'static str, u32>,
     /// Serial or TCP packets that failed their checksum or framing.
     pub bad_packets: u32,
     /// The robot (final pose and errors by its own odometry).
@@ -170,7 +222,22 @@ fn write_nb(s: &mut TcpStream, mut bytes: &[u8]) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Build the Node for robot `id` of a scenario.
+/// The refusals by cause that happened, and the frames from unknown senders.
+fn refused_by_cause(s: &firmware::node::NodeStats) -> BTreeMap<&'static str, u32> {
+    let mut by: BTreeMap<&'static str, u32> = protocol::Error::NAMES
+        .iter()
+        .zip(s.refused_by_cause)
+        .filter(|&(_, n)| n > 0)
+        .map(|(&name, n)| (name, n))
+        .collect();
+    if s.frames_ignored > 0 {
+        by.insert("unknown_sender", s.frames_ignored);
+    }
+    by
+}
+
+/// Build the Node for robot `id` of a scenario (with the simulation key; `drive` sets
+/// the key it was given).
 pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
     let r = s
         .robots
@@ -218,6 +285,7 @@ pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
 /// Drive until arrived (and held for a second), the time is up, or `stop` says so.
 pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<DriveReport, String> {
     let mut cfg = node_config(&opts.scenario, opts.id)?;
+    cfg.key = opts.key.clone();
     if let Endpoint::Serial(_, baud) = &opts.endpoint {
         // Switch to 38400 after CONFIG, as ARIA does with a P3 (SwitchToBaudRate).
         cfg.link.baud = BAUDS.iter().position(|b| b == baud).map(|c| (c as u8, 2));
@@ -400,6 +468,7 @@ pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<Driv
         sim_wall_s: duration_s,
         real_time_factor: 1.0,
         radio_frames: [s.frames_in, s.frames_refused, s.frames_out],
+        radio_refused: refused_by_cause(&s),
         bad_packets: rx.rx.bad_frames.wrapping_add(rx.malformed),
         robots: vec![RobotReport {
             id: opts.id,

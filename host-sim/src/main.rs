@@ -135,6 +135,11 @@ enum Cmd {
         /// Record every byte both ways (readable by `aria decode`).
         #[arg(long)]
         log_bytes: Option<PathBuf>,
+        /// The fleet's radio key: 32 raw bytes or 64 hex digits (the file the robots were
+        /// built with). Required for a serial port or a TCP endpoint off loopback; without
+        /// it a loopback simulator is driven with the public simulation key.
+        #[arg(long)]
+        key_file: Option<PathBuf>,
     },
     /// List the shipped scenarios.
     List,
@@ -413,6 +418,7 @@ fn main() -> ExitCode {
             duration,
             out,
             log_bytes,
+            key_file,
         } => (|| {
             let sc = Scenario::load(&scenario)?;
             let endpoint = match (tcp, serial) {
@@ -420,10 +426,15 @@ fn main() -> ExitCode {
                 (None, Some(s)) => host_sim::drive::Endpoint::Serial(s, baud),
                 (None, None) => host_sim::drive::Endpoint::Tcp("127.0.0.1:8101".into()),
             };
+            let key = host_sim::drive::fleet_key(&endpoint, key_file.as_deref())?;
+            if key_file.is_none() {
+                println!("radio: the public simulation key ({endpoint} is loopback)");
+            }
             let opts = host_sim::drive::DriveOptions {
                 scenario: sc.clone(),
                 id,
                 endpoint,
+                key,
                 udp_listen: udp,
                 peers: peer,
                 duration_s: duration,
@@ -441,8 +452,13 @@ fn main() -> ExitCode {
             )
             .map_err(|e| e.to_string())?;
             let r = &rep.robots[0];
+            let refused: Vec<String> = rep
+                .radio_refused
+                .iter()
+                .map(|(cause, n)| format!("{cause} {n}"))
+                .collect();
             println!(
-                "robot {id}: {} in {:.1} s, goal {:?}, final {:?} (by odometry); {} bad packet(s) on the line; radio in/refused/out {:?}",
+                "robot {id}: {} in {:.1} s, goal {:?}, final {:?} (by odometry); {} bad packet(s) on the line; radio in/refused/out {:?}{}",
                 if rep.success {
                     "arrived"
                 } else {
@@ -452,7 +468,12 @@ fn main() -> ExitCode {
                 r.agreed_goal,
                 r.final_pos,
                 rep.bad_packets,
-                rep.radio_frames
+                rep.radio_frames,
+                if refused.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (refused or dropped: {})", refused.join(", "))
+                }
             );
             if rep.success {
                 Ok(())

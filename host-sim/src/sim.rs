@@ -24,8 +24,9 @@ use crate::world::{
 pub const STEP_MS: u64 = 10;
 /// Trace sample period.
 pub const SAMPLE_MS: u64 = 100;
-/// The fleet key used in simulation.
-pub const SIM_KEY: Key = Key([0x5A; 32]);
+/// The fleet key used in simulation: the public test key ([`protocol::TEST_KEY`]),
+/// which authenticates nothing; `drive` refuses it for a real robot.
+pub const SIM_KEY: Key = protocol::TEST_KEY;
 
 /// What host-sim needs from a Node, whichever number type it runs on.
 pub trait Brain {

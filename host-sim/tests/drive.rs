@@ -103,6 +103,9 @@ fn two_drive_processes_agree_over_udp_and_reach_their_goals_through_serve() {
     let port = free_tcp_pair();
     let _server = serve(&sc, port);
     let (u1, u2) = (free_udp(), free_udp());
+    // Both laptops hold the fleet's key file (not the public simulation key).
+    let key = dir.join("fleet.key");
+    std::fs::write(&key, [0x11u8; 32]).unwrap();
     let spawn = |id: u8, tcp: u16, me: u16, peer: u16| {
         Command::new(BIN)
             .args([
@@ -120,6 +123,8 @@ fn two_drive_processes_agree_over_udp_and_reach_their_goals_through_serve() {
                 "40",
                 "--out",
                 dir.to_str().unwrap(),
+                "--key-file",
+                key.to_str().unwrap(),
             ])
             .stdout(Stdio::null())
             .spawn()
@@ -175,6 +180,12 @@ fn drive_over_a_serial_line_with_garbage() {
     .unwrap();
     let mut master = std::fs::File::from(pty.master);
     let log = dir.join("bytes.log");
+    let key = dir.join("fleet.key");
+    std::fs::write(
+        &key,
+        "00112233445566778899aabbccddeeff\n00112233445566778899aabbccddeeff\n",
+    )
+    .unwrap();
     let mut child = Kill(
         Command::new(BIN)
             .args([
@@ -190,6 +201,8 @@ fn drive_over_a_serial_line_with_garbage() {
                 dir.to_str().unwrap(),
                 "--log-bytes",
                 log.to_str().unwrap(),
+                "--key-file",
+                key.to_str().unwrap(),
             ])
             .stdout(Stdio::null())
             .spawn()
@@ -264,4 +277,61 @@ fn drive_over_a_serial_line_with_garbage() {
         "{}",
         &text[..text.len().min(2000)]
     );
+}
+
+/// `drive` will not steer a robot that may be real with the public simulation key, and
+/// says why (exit 2, before it opens anything).
+#[test]
+fn drive_refuses_the_public_key_for_a_real_robot() {
+    let dir = tmp("keys");
+    let sc = dir.join("one.toml");
+    std::fs::write(
+        &sc,
+        "name = \"one\"\ntime_limit_s = 60\n[[robots]]\nid = 1\nmodel = \"p3dx-sh\"\nstart = [0.0, 0.0, 0.0]\ngoal = [1.5, 0.5]\n",
+    )
+    .unwrap();
+    let test_key = dir.join("test.key");
+    std::fs::write(&test_key, [0x5Au8; 32]).unwrap();
+    let short_key = dir.join("short.key");
+    std::fs::write(&short_key, "00112233\n").unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["--serial", "/dev/ttyUSB7"],
+            "refusing to drive serial port /dev/ttyUSB7 at 9600 baud with the public simulation key",
+        ),
+        (
+            &["--tcp", "192.0.2.1:8101"],
+            "refusing to drive TCP 192.0.2.1:8101 with the public simulation key",
+        ),
+        (
+            &[
+                "--serial",
+                "/dev/ttyUSB7",
+                "--key-file",
+                test_key.to_str().unwrap(),
+            ],
+            "test.key: this is the public test key, which authenticates nothing",
+        ),
+        (
+            &[
+                "--tcp",
+                "192.0.2.1:8101",
+                "--key-file",
+                short_key.to_str().unwrap(),
+            ],
+            "short.key: a key file holds 32 raw bytes or 64 hex digits; this one holds 8 bytes",
+        ),
+    ];
+    for (args, want) in cases {
+        let out = Command::new(BIN)
+            .arg("drive")
+            .arg(&sc)
+            .args(args)
+            .args(["--duration", "1", "--out", dir.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
 }

@@ -51,6 +51,81 @@ impl core::fmt::Debug for Key {
     }
 }
 
+/// The public test key: simulation, QEMU and tests use it, and everyone knows it, so it
+/// authenticates nothing. A real fleet's key comes from a key file ([`Key::from_file`]).
+pub const TEST_KEY: Key = Key([0x5A; 32]);
+
+/// Why a key file does not hold a key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyFileError {
+    /// Neither 32 raw bytes nor 64 hex digits (the length found, whitespace aside).
+    Length(usize),
+    /// A character that is not a hex digit, at this byte offset.
+    NotHex(usize),
+    /// It is [`TEST_KEY`], which authenticates nothing.
+    TestKey,
+}
+
+impl core::fmt::Display for KeyFileError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            KeyFileError::Length(n) => write!(
+                f,
+                "a key file holds 32 raw bytes or 64 hex digits; this one holds {n} bytes"
+            ),
+            KeyFileError::NotHex(at) => write!(f, "byte {at} is not a hex digit"),
+            KeyFileError::TestKey => f.write_str(
+                "this is the public test key, which authenticates nothing: make a fleet key \
+                 with `head -c 32 /dev/urandom > fleet.key`",
+            ),
+        }
+    }
+}
+
+impl core::error::Error for KeyFileError {}
+
+impl Key {
+    /// Read a key file's contents: exactly 32 bytes (`head -c 32 /dev/urandom`), not all
+    /// of them hex digits, or 64 hex digits with any whitespace around or between them
+    /// (`xxd -p`). The public [`TEST_KEY`] is refused.
+    ///
+    /// # Errors
+    ///
+    /// [`KeyFileError`] says what is wrong with the contents.
+    pub fn from_file(contents: &[u8]) -> core::result::Result<Key, KeyFileError> {
+        let mut key = [0u8; 32];
+        // 32 bytes that are all hex digits are half a hex key, not a random one.
+        if contents.len() == 32 && !contents.iter().all(u8::is_ascii_hexdigit) {
+            key.copy_from_slice(contents);
+        } else {
+            let mut digits = 0usize;
+            for (at, &c) in contents.iter().enumerate() {
+                if c.is_ascii_whitespace() {
+                    continue;
+                }
+                let v = match c {
+                    b'0'..=b'9' => c - b'0',
+                    b'a'..=b'f' => c - b'a' + 10,
+                    b'A'..=b'F' => c - b'A' + 10,
+                    _ => return Err(KeyFileError::NotHex(at)),
+                };
+                if let Some(b) = key.get_mut(digits / 2) {
+                    *b = (*b << 4) | v;
+                }
+                digits += 1;
+            }
+            if digits != 64 {
+                return Err(KeyFileError::Length(digits));
+            }
+        }
+        let key = Key(key);
+        if key == TEST_KEY {
+            return Err(KeyFileError::TestKey);
+        }
+        Ok(key)
+    }
+}
+
 /// The fixed header of every frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -490,6 +565,25 @@ fn decode_payload(kind: Kind, payload: &[u8]) -> Result<Message> {
 
 #[cfg(test)]
 mod test {
+
+    #[test]
+    fn key_files_are_raw_or_hex_and_never_the_test_key() {
+        let raw: [u8; 32] = core::array::from_fn(|i| i as u8);
+        assert_eq!(Key::from_file(&raw), Ok(Key(raw)));
+        let hex = b"000102030405060708090a0b0c0d0e0f\n101112131415161718191A1B1C1D1E1F\n";
+        assert_eq!(Key::from_file(hex), Ok(Key(raw)));
+        assert_eq!(Key::from_file(b"0011\n"), Err(KeyFileError::Length(4)));
+        assert_eq!(Key::from_file(&[b'7'; 32]), Err(KeyFileError::Length(32)));
+        let mut bad = *hex;
+        bad[5] = b'g';
+        assert_eq!(Key::from_file(&bad), Err(KeyFileError::NotHex(5)));
+        assert_eq!(Key::from_file(&[0x5A; 32]), Err(KeyFileError::TestKey));
+        assert_eq!(
+            Key::from_file(&[b'5', b'a'].repeat(32)),
+            Err(KeyFileError::TestKey)
+        );
+    }
+
     use super::*;
 
     #[test]

@@ -25,8 +25,8 @@ pub mod msg;
 pub mod stream;
 
 pub use frame::{
-    Endpoint, HEADER_LEN, Header, Key, MAX_FRAME_LEN, MAX_PAYLOAD_LEN, MIN_FRAME_LEN,
-    REPLAY_WINDOW, ReplayWindow, TAG_LEN,
+    Endpoint, HEADER_LEN, Header, Key, KeyFileError, MAX_FRAME_LEN, MAX_PAYLOAD_LEN, MIN_FRAME_LEN,
+    REPLAY_WINDOW, ReplayWindow, TAG_LEN, TEST_KEY,
 };
 pub use msg::{
     ConsensusGoal, FleetCommand, Gains, Kind, MAX_ROBOTS, Message, Mission, NeighbourState,

@@ -7,9 +7,15 @@
 //! * The on-board LED (GP25) shows the phase: on while driving, blinking on a fault.
 //!
 //! The robot's id and start pose are constants below; its mission (formation, graph,
-//! gains) comes by radio from the operator station, or set `GOAL` for a fixed goal.
+//! gains) comes by radio from the operator station, or set `GOAL` for a fixed goal. The
+//! fleet key comes from the file `PIONEER_FLEET_KEY_FILE` names at build time (build.rs);
+//! the radio's boot epoch from a boot counter in flash (bootlog.rs), so peers that kept
+//! running accept the robot after a reboot. If the counter cannot be written the LED
+//! flashes fast and the robot does not start.
 #![no_std]
 #![no_main]
+
+mod bootlog;
 
 use embedded_hal::digital::OutputPin;
 use firmware::math::Fx;
@@ -38,11 +44,7 @@ const START: WorldPose = WorldPose {
 };
 /// A fixed goal, or `None` to wait for the operator's mission.
 const GOAL: Option<PointMm> = None;
-/// The fleet key (replace it with your own 32 random bytes).
-const FLEET_KEY: [u8; 32] = [0x5A; 32];
-/// Boot epoch for the radio's sequence numbers. Keep it growing across reboots (here: a
-/// constant, so peers must be restarted too, or store a boot counter in flash).
-const EPOCH: u16 = 1;
+include!(concat!(env!("OUT_DIR"), "/fleet_key.rs"));
 
 #[entry]
 fn main() -> ! {
@@ -68,6 +70,15 @@ fn main() -> ! {
     );
     let timer = Timer::new(pac.TIMER, &mut pac.RESETS, &clocks);
     let mut led = pins.gpio25.into_push_pull_output();
+    // Before anything else runs: the flash routines need the chip to themselves.
+    let Ok(epoch) = bootlog::next_epoch() else {
+        // Without a fresh epoch the peers would refuse (or worse, accept replays of) our
+        // frames: do not start; flash the LED at 5 Hz.
+        loop {
+            let on = (timer.get_counter().ticks() / 100_000) % 2 == 0;
+            let _ = if on { led.set_high() } else { led.set_low() };
+        }
+    };
 
     let pioneer_pins = (
         pins.gpio0.into_function::<FunctionUart>(),
@@ -92,7 +103,7 @@ fn main() -> ! {
 
     let mut cfg = NodeConfig::new(ROBOT_ID, START, Key(FLEET_KEY));
     cfg.goal = GOAL;
-    cfg.epoch = EPOCH;
+    cfg.epoch = epoch;
     // Stay at 9600 baud: this build does not switch the UART after CONFIG.
     cfg.link.baud = None;
     let mut node: Node<Fx> = Node::new(cfg);

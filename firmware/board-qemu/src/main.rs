@@ -22,7 +22,7 @@ use firmware::link::Event;
 use firmware::node::{Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
-use protocol::{Gains, Key, MAX_ROBOTS, Mission, Phase, PointMm};
+use protocol::{Gains, MAX_ROBOTS, Mission, Phase, PointMm, TEST_KEY};
 
 /// Milliseconds since boot, counted by SysTick.
 static MILLIS: AtomicU32 = AtomicU32::new(0);
@@ -142,10 +142,11 @@ fn main() -> ! {
     let mut pioneer = Uart::init(Uart::UART0);
     let mut radio = Uart::init(Uart::UART1);
 
-    let mut cfg = NodeConfig::new(1, WorldPose::default(), Key([0x5A; 32]));
+    let mut cfg = NodeConfig::new(1, WorldPose::default(), TEST_KEY);
     cfg.mission = Some(mission());
     let mut node: Node<f32> = Node::new(cfg);
     defmt::info!("board-qemu: robot 1 of case1-consensus, start (0, 0), goal by consensus");
+    defmt::warn!("radio: the public test key (simulation only: it authenticates nothing)");
 
     let mut buf = [0u8; 256];
     let mut frame = [0u8; protocol::MAX_FRAME_LEN];

@@ -18,7 +18,7 @@ use cortex_m_semihosting::debug;
 use firmware::node::{Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use firmware::wire::{Config, Flags, ServerPacket, Sip, SonarReading, Sync2Reply};
-use protocol::{Key, PointMm};
+use protocol::{PointMm, TEST_KEY};
 
 #[cfg(target_abi = "eabihf")]
 type Num = f32;
@@ -77,7 +77,7 @@ fn packet(p: ServerPacket<'_>, out: &mut [u8]) -> usize {
 fn main() -> ! {
     let (lo, _) = paint();
     let stack_top = 0x2040_0000usize;
-    let mut cfg = NodeConfig::new(1, WorldPose::default(), Key([0x5A; 32]));
+    let mut cfg = NodeConfig::new(1, WorldPose::default(), TEST_KEY);
     cfg.goal = Some(PointMm {
         x_mm: 20_000,
         y_mm: 300,
