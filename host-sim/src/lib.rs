@@ -11,6 +11,7 @@ pub mod arcos;
 pub mod aria;
 pub mod bench;
 pub mod drive;
+pub mod load;
 pub mod orca;
 pub mod report;
 pub mod scenario;

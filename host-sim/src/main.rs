@@ -141,6 +141,23 @@ enum Cmd {
         #[arg(long)]
         key_file: Option<PathBuf>,
     },
+    /// `serve` under hostile load: clients that connect, send garbage and half packets,
+    /// forge and replay radio frames, and vanish at random; reports SIP cadence, memory
+    /// and refused frames (bounded: stops after the duration).
+    Load {
+        /// Concurrent clients.
+        #[arg(long, default_value_t = 64)]
+        clients: usize,
+        /// Wall seconds to run.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Seed of the clients' choices.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder for the report (load.json, load.md).
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
     /// List the shipped scenarios.
     List,
     /// Generate a scenario TOML.
@@ -399,12 +416,22 @@ fn main() -> ExitCode {
                 stats.clients,
                 stats.refused
             );
-            if opts.radio_port.is_some() {
+            if stats.bytes_dropped.iter().any(|&b| b > 0) {
                 println!(
-                    "radio frames from clients per robot {:?}, to clients {:?}, bad {:?}",
-                    stats.radio_in, stats.radio_out, stats.radio_bad
+                    "client bytes dropped with a robot's queue full, per robot {:?}",
+                    stats.bytes_dropped
                 );
             }
+            if opts.radio_port.is_some() {
+                println!(
+                    "radio frames from clients per robot {:?}, to clients {:?}, bad {:?}, dropped {:?}",
+                    stats.radio_in, stats.radio_out, stats.radio_bad, stats.radio_dropped
+                );
+            }
+            println!(
+                "radio frames the robots refused: {}",
+                host_sim::serve::refusals_text(&stats.radio_refused)
+            );
             Ok(())
         })(),
         Cmd::Drive {
@@ -490,6 +517,30 @@ fn main() -> ExitCode {
             scenario,
             out,
         } => bench(suite, controller, seeds, jobs, &family, &scenario, &out),
+        Cmd::Load {
+            clients,
+            duration,
+            seed,
+            out,
+        } => (|| {
+            if clients == 0 || !(duration > 0.0 && duration <= 3600.0) {
+                return Err(format!(
+                    "--clients must be at least 1 and --duration in (0, 3600] s (got {clients} and {duration})"
+                ));
+            }
+            let rep = host_sim::load::run(&host_sim::load::LoadOptions {
+                clients,
+                duration_s: duration,
+                seed,
+            })?;
+            std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+            let md = host_sim::load::markdown(&rep);
+            let json = serde_json::to_string_pretty(&rep).map_err(|e| e.to_string())?;
+            std::fs::write(out.join("load.json"), json).map_err(|e| e.to_string())?;
+            std::fs::write(out.join("load.md"), &md).map_err(|e| e.to_string())?;
+            print!("{md}");
+            Ok(())
+        })(),
         Cmd::List => {
             for (name, text) in scenario::BUILTIN {
                 let desc = Scenario::from_toml(text)

@@ -27,6 +27,30 @@ use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream}
 
 use crate::sim::{Brain, Sim};
 
+/// Refusals by cause as text (`bad_tag 3, replayed 12`; `none`).
+pub fn refusals_text(by_cause: &[u64; protocol::Error::KINDS]) -> String {
+    let parts: Vec<String> = protocol::Error::NAMES
+        .iter()
+        .zip(by_cause)
+        .filter(|&(_, &n)| n > 0)
+        .map(|(name, n)| format!("{name} {n}"))
+        .collect();
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+/// Reads of one socket per simulation step.
+const READS_PER_STEP: usize = 16;
+/// Client bytes queued for a robot's controller at most: a client that writes faster than
+/// the controller reads (512 bytes a 10 ms step) loses the excess, as a serial line's
+/// receive buffer overflows, instead of growing the server's memory.
+const MAX_QUEUED_BYTES: usize = 64 * 1024;
+/// Client radio frames queued for the air at most (the excess is dropped).
+const MAX_QUEUED_FRAMES: usize = 64;
+
 /// Bytes between a TCP client and its robot's simulated controller.
 #[derive(Debug, Default)]
 struct Pipe {
@@ -47,6 +71,8 @@ struct RadioPipe {
     frames_in: u64,
     /// Frames from the air for the client.
     frames_out: u64,
+    /// Frames from the client dropped with the queue full.
+    frames_dropped: u64,
 }
 
 /// A robot driven from outside: the Brain slot passes bytes to and from sockets.
@@ -200,6 +226,24 @@ pub struct ServeStats {
     pub radio_out: Vec<u64>,
     /// Radio stream errors (bad COBS, oversized) from clients, per robot.
     pub radio_bad: Vec<u64>,
+    /// Client bytes dropped with the robot's queue full, per robot.
+    pub bytes_dropped: Vec<u64>,
+    /// Client radio frames dropped with the air's queue full, per robot.
+    pub radio_dropped: Vec<u64>,
+    /// Radio frames the robots' firmware refused, by cause ([`protocol::Error::index`]),
+    /// summed over every robot and every Node a client set aside.
+    pub radio_refused: [u64; protocol::Error::KINDS],
+    /// The most bytes queued for any robot's controller at the end of a step.
+    pub max_queued_bytes: usize,
+}
+
+impl ServeStats {
+    /// Add a brain's refusals (before it is set aside, or at the end).
+    fn count_refusals(&mut self, brain: &dyn Brain) {
+        for (sum, n) in self.radio_refused.iter_mut().zip(brain.radio_refused()) {
+            *sum += u64::from(n);
+        }
+    }
 }
 
 fn bind_ports(sim: &Sim, host: &str, base: u16) -> std::io::Result<Vec<TcpListener>> {
@@ -260,6 +304,10 @@ pub fn run(
         radio_in: vec![0; n],
         radio_out: vec![0; n],
         radio_bad: vec![0; n],
+        bytes_dropped: vec![0; n],
+        radio_dropped: vec![0; n],
+        radio_refused: [0; protocol::Error::KINDS],
+        max_queued_bytes: 0,
     };
     let idle: Vec<usize> = (0..n)
         .filter(|&k| opts.external.contains(&sim.robots[k].id))
@@ -275,6 +323,9 @@ pub fn run(
             .is_some_and(|d| sim.now_ms as f64 >= d * 1000.0)
             || stop(sim)
         {
+            for k in 0..n {
+                stats.count_refusals(&sim.brains[k]);
+            }
             return stats;
         }
         for (k, slot) in slots.iter_mut().enumerate() {
@@ -291,6 +342,7 @@ pub fn run(
                 *slot.pipe.borrow_mut() = Pipe::default();
                 stats.clients[k] += 1;
                 sim.robots[k].pioneer.disconnect();
+                stats.count_refusals(&sim.brains[k]);
                 sim.replace_brain(
                     k,
                     Box::new(External {
@@ -307,7 +359,11 @@ pub fn run(
                     if let Some(f) = slot.log.as_mut() {
                         let _ = writeln!(f, "C: {}", crate::aria::hex(bytes));
                     }
-                    slot.pipe.borrow_mut().to_robot.extend_from_slice(bytes);
+                    let mut p = slot.pipe.borrow_mut();
+                    let room = MAX_QUEUED_BYTES.saturating_sub(p.to_robot.len());
+                    let kept = bytes.len().min(room);
+                    p.to_robot.extend_from_slice(&bytes[..kept]);
+                    stats.bytes_dropped[k] += (bytes.len() - kept) as u64;
                 })
             });
             if gone {
@@ -321,6 +377,10 @@ pub fn run(
             let mut r = slot.radio.borrow_mut();
             stats.radio_in[k] = r.frames_in;
             stats.radio_out[k] = r.frames_out;
+            stats.radio_dropped[k] = r.frames_dropped;
+            stats.max_queued_bytes = stats
+                .max_queued_bytes
+                .max(slot.pipe.borrow().to_robot.len());
             // Frames for a robot with no radio client are lost, as off the air.
             let out = std::mem::take(&mut r.to_client);
             if let Some(c) = slot.radio_client.as_mut()
@@ -378,6 +438,11 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
                     *bad += 1;
                     input = rest;
                 }
+                Feed::Frame { frame, rest } if r.to_air.len() >= MAX_QUEUED_FRAMES => {
+                    let _ = frame;
+                    r.frames_dropped += 1;
+                    input = rest;
+                }
                 Feed::Frame { frame, rest } => {
                     r.to_air.push_back(frame.to_vec());
                     r.frames_in += 1;
@@ -400,10 +465,11 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
     }
 }
 
-/// Read everything a non-blocking socket has now, passing each chunk to `take`; return
+/// Read what a non-blocking socket has now (at most [`READS_PER_STEP`] reads, so a client
+/// that never stops writing cannot hold the loop), passing each chunk to `take`; return
 /// true when the peer closed it or it broke.
 fn drain(c: &mut TcpStream, buf: &mut [u8], mut take: impl FnMut(&[u8])) -> bool {
-    loop {
+    for _ in 0..READS_PER_STEP {
         match c.read(buf) {
             Ok(0) => return true,
             Ok(m) => take(&buf[..m]),
@@ -412,4 +478,5 @@ fn drain(c: &mut TcpStream, buf: &mut [u8], mut take: impl FnMut(&[u8])) -> bool
             Err(_) => return true,
         }
     }
+    false
 }

@@ -56,6 +56,11 @@ pub trait Brain {
     fn faults_by_kind(&self) -> [u32; Fault::KINDS] {
         [0; Fault::KINDS]
     }
+    /// Radio frames refused so far, by cause (`protocol::Error::index`; `unwanted`: those
+    /// dropped unchecked, from a sender outside the mission).
+    fn radio_refused(&self) -> [u32; protocol::Error::KINDS] {
+        [0; protocol::Error::KINDS]
+    }
     /// Where the firmware believes the robot is (world frame), once it knows.
     fn believed_pose(&self) -> Option<WorldPose> {
         None
@@ -105,6 +110,12 @@ impl<R: Real> Brain for Node<R> {
     }
     fn faults_by_kind(&self) -> [u32; Fault::KINDS] {
         self.stats().faults_by_kind
+    }
+    fn radio_refused(&self) -> [u32; protocol::Error::KINDS] {
+        // Frames dropped unchecked (a sender outside the mission) go in the `unwanted` slot.
+        let mut by = self.stats().refused_by_cause;
+        by[protocol::Error::Unwanted.index()] = self.stats().frames_ignored;
+        by
     }
     fn believed_pose(&self) -> Option<WorldPose> {
         Node::pose(self)
