@@ -9,7 +9,8 @@
 //! the side), on the beam's axis for the others, in a fixed table of [`MEMORY_LEN`] points;
 //! an echo within 8 cm of a kept point refreshes it instead. A point is forgotten after
 //! [`NavConfig::memory_ms`], or as soon as a new reading of a disc looks through it (the
-//! beam came back from farther away: whatever was there has moved), unless the beam
+//! beam came back from farther away: whatever was there has moved; within a metre only
+//! the middle half of the cone counts, unless the point is a robot's), unless the beam
 //! meets the point's surface (the line to its nearest point within 0.4 m) within 30°:
 //! sonar glances off such a surface, so a miss there says nothing, and a wall beside the
 //! robot would be erased just before it reaches the wall's end. So what is beside or
@@ -93,6 +94,15 @@ const NEIGHBOUR_R_MM: i32 = 300;
 /// A memory point this near a robot heard on the radio, mm, may be that robot: a beam
 /// that looks through it clears it even at a grazing angle (robots move).
 const ROBOT_POINT_MM: i32 = 500;
+/// Within this range, mm, a beam clears a memory point only through the middle of its
+/// cone ([`CORE_CONE_MILLI`]), unless the point is near a robot heard on the radio. Up
+/// close an echo put on a beam's axis can be off to the side by more than the margin the
+/// robot keeps (15° of a 30° cone at 0.6 m is 16 cm), and a miss at the cone's edge (a
+/// jamb's end glancing the beam away) says little: clearing such a point lets the robot
+/// cut the corner it came from.
+const CLEAR_NEAR_MM: i32 = 1000;
+/// tan 7.5°, × 1000: the middle half of a 30° beam, for [`CLEAR_NEAR_MM`].
+const CORE_CONE_MILLI: i32 = 132;
 /// The most robots heard the navigator considers (the nearest).
 pub const NEIGHBOURS: usize = crate::traffic::TRAFFIC_LEN;
 
@@ -549,6 +559,8 @@ impl<R: Real> Navigator<R> {
         // in it (less a margin for noise).
         let clear_short = R::from_milli(100);
         let cone = R::from_milli(268); // tan 15°: the 30° beam
+        let core_cone = R::from_milli(CORE_CONE_MILLI);
+        let clear_near = R::from_milli(CLEAR_NEAR_MM);
         let same = R::from_milli(80);
         for i in 0..16 {
             if input.fresh & (1 << i) == 0 {
@@ -593,6 +605,9 @@ impl<R: Real> Navigator<R> {
                     continue;
                 }
                 let robot = near.iter().any(|n| near_robot(n, px, py));
+                if !robot && along <= clear_near && lat >= along * core_cone {
+                    continue;
+                }
                 if !robot && grazing(&pts, a, qx, qy) {
                     continue;
                 }
@@ -926,5 +941,77 @@ impl<R: Real> Navigator<R> {
             live: true,
         };
         Some(k)
+    }
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+    use crate::model::P3DX_SH;
+
+    fn navigator() -> Navigator<f32> {
+        let lim = Limits {
+            vel_max_m_s: 0.4,
+            rot_vel_max_rad_s: 1.0,
+            accel_m_s2: 0.3,
+            decel_m_s2: 0.6,
+            rot_accel_rad_s2: 1.7,
+        };
+        Navigator::new(&P3DX_SH, NavConfig::standard(), Gains::paper(), lim)
+    }
+
+    /// A point `along` m down disc `i`'s beam and `lat` m to its left (robot at the
+    /// origin facing +x, so robot frame = world frame).
+    fn on_beam(n: &Navigator<f32>, i: usize, along: f32, lat: f32) -> (f32, f32) {
+        let d = n.discs[i];
+        (
+            d.x + along * d.cos - lat * d.sin,
+            d.y + along * d.sin + lat * d.cos,
+        )
+    }
+
+    /// Up close only the middle of a beam clears what the memory holds; farther out the
+    /// whole cone does. (A jamb's end at the edge of a cone, which the beam glanced off,
+    /// stays; a point on the axis of a beam that came back from farther away goes.)
+    #[test]
+    fn a_near_point_at_the_cone_edge_survives_a_look_through() {
+        let mut n = navigator();
+        // Each point on its own beam, more than a surface's reach from the others.
+        // 11° off the axis: inside the 30° cone, outside its middle half.
+        let edge = 0.2_f32.tan();
+        let points = [
+            (2, on_beam(&n, 2, 0.6, 0.6 * edge)), // near, cone edge: kept
+            (5, on_beam(&n, 5, 0.6, 0.0)),        // near, on the axis: cleared
+            (6, on_beam(&n, 6, 1.6, 1.6 * edge)), // far, cone edge: cleared
+        ];
+        for (k, &(_, (x, y))) in points.iter().enumerate() {
+            n.memory[k] = MemPoint {
+                x_m: x,
+                y_m: y,
+                seen_ms: 0,
+                live: true,
+            };
+        }
+        let mut range_m = [None; 16];
+        let mut fresh = 0u16;
+        for &(i, _) in &points {
+            range_m[i] = Some(4.0);
+            fresh |= 1 << i;
+        }
+        let input = NavInput {
+            pose: Pose {
+                x_m: 0.0,
+                y_m: 0.0,
+                th_rad: 0.0,
+            },
+            goal: Point { x_m: 5.0, y_m: 0.0 },
+            range_m,
+            fresh,
+            vel_m_s: 0.0,
+            now_ms: 100,
+        };
+        let _ = n.step(&input, &[]);
+        let live: [bool; 3] = core::array::from_fn(|k| n.memory[k].live);
+        assert_eq!(live, [true, false, false]);
     }
 }
