@@ -1,4 +1,4 @@
-//! Sonar perception and the fuzzy avoidance controller (paper §IV, design.md §1 and §4).
+//! Sonar perception and the fuzzy avoidance controller (paper §IV, paper.md §1 and §4).
 //!
 //! **Perception.** Each sonar reading becomes a point in the robot frame through the
 //! model's disc table. A reading the link marks stale (older than the caller's limit) or
@@ -16,7 +16,7 @@
 //! * the **side regions** (left: discs 0, 1; right: 6, 7, the front half) measure the gap
 //!   between the echo and the body outline, with their own, shorter sensitivity.
 //!
-//! **Inference.** The rule table of design.md §1 is evaluated as zero-order Sugeno
+//! **Inference.** The rule table of paper.md §1 is evaluated as zero-order Sugeno
 //! inference with product AND and `NOT μ = 1 − μ`. The seven rules partition unity, so
 //! where every membership is 0 or 1 exactly one rule fires and the output is the crisp
 //! table's; in between the output is the rule-weighted mean (one division per output)
@@ -574,7 +574,7 @@ impl<R: Real> Avoider<R> {
             }
         }
 
-        // The rules (design.md §1), product AND, NOT = 1 − μ.
+        // The rules (paper.md §1), product AND, NOT = 1 − μ.
         let n = R::ONE;
         let (fo, fx) = (front, n - front);
         let (tpo, tpx) = (turn_possible, n - turn_possible);

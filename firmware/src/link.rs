@@ -1,4 +1,4 @@
-//! The client side of an ARCOS connection, sans-IO (spec §4.3, §6.2, §10.1).
+//! The client side of an ARCOS connection, sans-IO (aria-protocol.md §4.3, §6.2, §10.1).
 //!
 //! [`Link`] is fed received bytes with [`Link::receive`] and asked for bytes to send with
 //! [`Link::poll_transmit`]; both take the current time, and [`Link::poll_at`] says when to
@@ -26,7 +26,7 @@
 //! refreshed every 500 ms; if nothing else was sent for 500 ms a PULSE goes out, so the
 //! robot's 2 s watchdog never fires. A setpoint the application has not renewed within
 //! the command timeout is stale and becomes a stop: the link never keeps a robot driving
-//! on its own (spec §9.1). No SIP for the SIP timeout means the server is lost: the link
+//! on its own (aria-protocol.md §9.1). No SIP for the SIP timeout means the server is lost: the link
 //! reconnects from step 1, and after giving up it retries after the reconnect delay.
 
 use heapless::{Deque, String};
@@ -61,7 +61,7 @@ pub struct LinkConfig {
     /// 500 ms (ARIA's state reflection refresh), well inside the 2 s watchdog.
     pub keepalive: Duration,
     /// Declare the server lost after this long without a SIP. 2000 ms (ARIA uses 8 s;
-    /// spec §10.1 calls 1–2 s saner). Stopping on stale data is the Node's job and much
+    /// aria-protocol.md §10.1 calls 1–2 s saner). Stopping on stale data is the Node's job and much
     /// quicker; this only decides when to start the handshake again.
     pub sip_timeout: Duration,
     /// A motion setpoint not renewed for this long is stale and becomes a stop. 600 ms.

@@ -1,4 +1,4 @@
-//! Pioneer 3-DX and 3-AT parameters (spec §6.3, §7, §8), keyed by the subtype a robot
+//! Pioneer 3-DX and 3-AT parameters (aria-protocol.md §6.3, §7, §8), keyed by the subtype a robot
 //! announces in its SYNC2 reply.
 //!
 //! The conversion factors differ per subtype: `p3dx-sh`/`p3at-sh` (ARCOS) report
@@ -37,7 +37,7 @@ const fn s(x_mm: i16, y_mm: i16, heading_deg: i16) -> SonarPose {
     }
 }
 
-/// The P3-DX sonar table (spec §7.1), discs 0–15.
+/// The P3-DX sonar table (aria-protocol.md §7.1), discs 0–15.
 pub const P3DX_SONAR: [SonarPose; 16] = [
     s(69, 136, 90),
     s(114, 119, 50),
@@ -57,7 +57,7 @@ pub const P3DX_SONAR: [SonarPose; 16] = [
     s(-157, 136, 90),
 ];
 
-/// The P3-AT sonar table (spec §7.1), discs 0–15.
+/// The P3-AT sonar table (aria-protocol.md §7.1), discs 0–15.
 pub const P3AT_SONAR: [SonarPose; 16] = [
     s(147, 136, 90),
     s(193, 119, 50),

@@ -1,4 +1,4 @@
-//! Odometry as ARIA integrates it (spec §5.1, "How ARIA integrates odometry").
+//! Odometry as ARIA integrates it (aria-protocol.md §5.1, "How ARIA integrates odometry").
 //!
 //! The SIP carries x and y as 15-bit wrapping counters and θ in 4096ths of a turn. The
 //! first SIP after connecting only sets the reference, so the pose starts at (0, 0, 0)

@@ -1,5 +1,5 @@
 //! A simulated Pioneer ARCOS controller that speaks the serial protocol byte for byte
-//! (spec §4.2, §5, §6.3, §10.2). It never calls controller code: bytes in, bytes out.
+//! (aria-protocol.md §4.2, §5, §6.3, §10.2). It never calls controller code: bytes in, bytes out.
 //!
 //! The world owns the true pose; this module owns what the controller owns: the
 //! handshake, the CONFIG reply, SIPs every 100 ms, the 2 s watchdog, motors and sonar

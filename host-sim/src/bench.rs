@@ -62,7 +62,7 @@ pub enum Suite {
     Standard,
 }
 
-/// The noise a "noisy" run adds (design.md's realistic settings).
+/// The noise a "noisy" run adds (paper.md §3, realistic noise).
 pub fn realistic_noise() -> Noise {
     Noise {
         odometry_frac: 0.0075,

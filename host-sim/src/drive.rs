@@ -201,7 +201,7 @@ impl Port {
     }
 }
 
-/// HOSTBAUD codes (spec §1).
+/// HOSTBAUD codes (aria-protocol.md §1).
 const BAUDS: [u32; 5] = [9600, 19200, 38400, 57600, 115200];
 
 fn baud_of(code: u8) -> u32 {

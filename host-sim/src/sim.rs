@@ -784,7 +784,7 @@ fn cone_sectors(axis_rad: f64) -> u16 {
     sector_run(first.rem_euclid(16) as u32, steps)
 }
 
-/// Success tolerance: within 0.10 m of the goal (design.md §2).
+/// Success tolerance: within 0.10 m of the goal (paper.md §2).
 pub const GOAL_TOL_M: f64 = 0.10;
 
 fn deg(v: f64) -> f64 {

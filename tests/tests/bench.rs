@@ -57,7 +57,7 @@ fn quick_suite_thresholds() {
         0.0,
         "\n{table}"
     );
-    // Makespan over ideal on the small swaps (design.md: at most 1.7 on 4-16 robots is
+    // Makespan over ideal on the small swaps (paper.md §3: at most 1.7 on 4-16 robots is
     // the goal; these are today's bounds, which a regression must not exceed).
     let m = |f: &str| {
         row(&rows, f, false, "nav")
@@ -66,7 +66,7 @@ fn quick_suite_thresholds() {
     };
     assert!(m("swap-2") <= 1.5, "\n{table}");
     assert!(m("swap-4") <= 2.0, "\n{table}");
-    // ORCA on true states deadlocks on an exactly symmetric head-on pair (design.md §3a):
+    // ORCA on true states deadlocks on an exactly symmetric head-on pair (paper.md §3):
     // the baseline is ORCA as published, not a tuned one.
     let r = row(&rows, "swap-2", false, "orca");
     assert_eq!(r.arrived_pct, 0.0, "\n{table}");

@@ -1,5 +1,5 @@
 //! The paper's experiments, end to end: firmware Nodes driving simulated Pioneers over
-//! ARIA bytes, talking over a simulated radio, judged with design.md §2's numbers.
+//! ARIA bytes, talking over a simulated radio, judged with paper.md §2's numbers.
 #![allow(missing_docs)]
 
 use host_sim::report::{Report, trace_csv};

@@ -1,4 +1,4 @@
-//! The ARIA checksum (spec §2, step list under "Checksum").
+//! The ARIA checksum (aria-protocol.md §2, step list under "Checksum").
 
 /// Compute the ARIA checksum over `bytes` (ID through the end of DATA).
 ///

@@ -1,8 +1,8 @@
-//! Client → server commands (spec §3 argument encoding, §6.1 command table).
+//! Client → server commands (aria-protocol.md §3 argument encoding, §6.1 command table).
 
 use super::{Error, Frame, PacketWriter, Reader, Result};
 
-/// Command numbers (the ID byte of a client packet), spec §6.1.
+/// Command numbers (the ID byte of a client packet), aria-protocol.md §6.1.
 pub mod command_id {
     /// SYNC0 during the handshake, PULSE afterwards.
     pub const PULSE: u8 = 0;
@@ -58,14 +58,14 @@ pub mod command_id {
     pub const BATTERYINFO: u8 = 62;
 }
 
-/// Argument type bytes (spec §3).
+/// Argument type bytes (aria-protocol.md §3).
 mod arg_type {
     pub const POS: u8 = 0x3B;
     pub const NEG: u8 = 0x1B;
     pub const STR: u8 = 0x2B;
 }
 
-/// The longest string argument ARIA will send (spec §2, "Maximum size").
+/// The longest string argument ARIA will send (aria-protocol.md §2, "Maximum size").
 pub const MAX_STR_LEN: usize = 199;
 
 /// A generic command argument as it appears on the wire.
@@ -129,7 +129,7 @@ impl<'a> Arg<'a> {
     }
 
     /// Return the integer, treating "no argument" as `default` (commands ARIA sends both
-    /// ways, spec §3 notes).
+    /// ways, aria-protocol.md §3 notes).
     fn int16_or(&self, default: i16) -> Result<i16> {
         match self {
             Arg::None => Ok(default),
@@ -322,7 +322,7 @@ impl<'a> Command<'a> {
             Command::Sonar { enable, array } => {
                 int(i16::from(enable) | (i16::from(array & 0x07) << 1))
             }
-            // Client rule of spec §3: type 0x3B and the raw bytes [low, high].
+            // Client rule of aria-protocol.md §3: type 0x3B and the raw bytes [low, high].
             Command::Vel2 { left, right } => {
                 Arg::Int(i32::from(u16::from_be_bytes([left as u8, right as u8])))
             }
@@ -438,7 +438,7 @@ impl<'a> Command<'a> {
             })?,
             command_id::STOP => Command::Stop,
             command_id::VEL2 => typed(|a| {
-                // Server rule of spec §3: rebuild the signed 16-bit value, then split it.
+                // Server rule of aria-protocol.md §3: rebuild the signed 16-bit value, then split it.
                 let Arg::Int(v) = *a else {
                     return Err(Error::Malformed);
                 };
@@ -472,7 +472,7 @@ fn opt16(a: &Arg<'_>) -> Result<Option<i16>> {
 mod test {
     use super::*;
 
-    /// Every client row of spec §2.1, both directions.
+    /// Every client row of aria-protocol.md §2.1, both directions.
     #[rustfmt::skip]
     const GOLDEN: &[(Command<'static>, &[u8])] = &[
         (Command::SYNC0, &[0xFA, 0xFB, 0x03, 0x00, 0x00, 0x00]),

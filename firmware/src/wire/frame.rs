@@ -1,4 +1,4 @@
-//! The packet frame: `FA FB | COUNT | ID | DATA (COUNT-3) | CHK_HI | CHK_LO` (spec §2),
+//! The packet frame: `FA FB | COUNT | ID | DATA (COUNT-3) | CHK_HI | CHK_LO` (aria-protocol.md §2),
 //! plus a writer and a reader for the little-endian data.
 
 use super::{Error, Result, checksum};
@@ -13,7 +13,7 @@ pub const MIN_COUNT: u8 = 3;
 pub const MAX_COUNT: u8 = 255;
 /// The longest packet on the wire: `MAX_COUNT + 3` bytes.
 pub const MAX_PACKET_LEN: usize = MAX_COUNT as usize + HEADER_LEN;
-/// The longest packet this crate emits, in either direction (spec §2 recommendation).
+/// The longest packet this crate emits, in either direction (aria-protocol.md §2 recommendation).
 pub const MAX_EMIT_LEN: usize = 200;
 
 mod field {

@@ -69,7 +69,7 @@ pub enum Error {
     Malformed,
     /// The output buffer is too small.
     Exhausted,
-    /// The packet would exceed the 200-byte limit this crate keeps to (spec §2).
+    /// The packet would exceed the 200-byte limit this crate keeps to (aria-protocol.md §2).
     TooLong,
 }
 

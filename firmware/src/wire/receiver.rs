@@ -4,7 +4,7 @@
 //! one-byte COUNT allows. The receiver never drops a byte it has not looked at:
 //! [`Receiver::feed`] takes only what fits and says how much it took.
 //!
-//! Resynchronisation (spec §2, improving on ARIA's receiver): the receiver looks for
+//! Resynchronisation (aria-protocol.md §2, improving on ARIA's receiver): the receiver looks for
 //! `FA FB` anywhere, so a lone `FA` or an `FA` before the real header costs nothing. When
 //! a candidate frame fails (COUNT below 3, or a bad checksum), only its first byte is
 //! dropped and the scan restarts at the byte after the false header, so a valid packet

@@ -1,4 +1,4 @@
-//! Server → client packets: SYNC replies (spec §4.2), the standard SIP (§5.1, §5.2) and
+//! Server → client packets: SYNC replies (aria-protocol.md §4.2), the standard SIP (§5.1, §5.2) and
 //! the CONFIG packet (§5.4). Other packet ids surface as [`ServerPacket::Raw`].
 
 use heapless::Vec;
@@ -33,7 +33,7 @@ pub mod packet_id {
 /// The most sonar readings one SIP may carry here (MobileSim's default cap).
 pub const MAX_SONAR_PER_SIP: usize = 32;
 
-/// The SYNC2 reply: robot name, class and subclass (spec §4.2 step 3).
+/// The SYNC2 reply: robot name, class and subclass (aria-protocol.md §4.2 step 3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Sync2Reply<'a> {
     /// Robot name, e.g. `"MobileSim"`.
@@ -68,7 +68,7 @@ impl<'a> Sync2Reply<'a> {
     }
 }
 
-/// FLAGS of the SIP (spec §5.2).
+/// FLAGS of the SIP (aria-protocol.md §5.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Flags(pub u16);
@@ -129,7 +129,7 @@ impl Flags {
     }
 }
 
-/// STALL_AND_BUMPERS of the SIP (spec §5.2).
+/// STALL_AND_BUMPERS of the SIP (aria-protocol.md §5.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct StallBumpers(pub u16);
@@ -190,7 +190,7 @@ pub struct SipIo {
     pub digout: u8,
 }
 
-/// The optional trailing groups of a SIP (spec §5.1). A sender may stop after any group,
+/// The optional trailing groups of a SIP (aria-protocol.md §5.1). A sender may stop after any group,
 /// so [`Sip::emit`] writes the groups in order up to the first `None`; [`Sip::parse_data`]
 /// reads each group while bytes remain and ignores a partial last group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -399,12 +399,12 @@ impl SipTail {
     }
 }
 
-/// The CONFIG packet (id 0x20), fields 1–57 in the order ARIA reads them (spec §5.4).
+/// The CONFIG packet (id 0x20), fields 1–57 in the order ARIA reads them (aria-protocol.md §5.4).
 ///
 /// A truncated CONFIG is fine: missing numbers read as 0 and missing strings as empty, as
 /// ARIA does. [`Config::emit`] always writes all 57 fields (what MobileSim sends).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[allow(missing_docs)] // each field is documented by its name and unit; see spec §5.4
+#[allow(missing_docs)] // each field is documented by its name and unit; see aria-protocol.md §5.4
 pub struct Config<'a> {
     pub robot_class: &'a str,
     pub subclass: &'a str,
