@@ -527,8 +527,9 @@ impl<R: Real> Node<R> {
             }
             Err(e) => {
                 self.stats.frames_refused = self.stats.frames_refused.wrapping_add(1);
-                let by = &mut self.stats.refused_by_cause[e.index()];
-                *by = by.wrapping_add(1);
+                if let Some(by) = self.stats.refused_by_cause.get_mut(e.index()) {
+                    *by = by.wrapping_add(1);
+                }
                 return;
             }
         };

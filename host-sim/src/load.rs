@@ -133,19 +133,17 @@ pub struct LoadReport {
     pub sip_gap_ms: [u32; 3],
     /// Gaps over 150 ms.
     pub sip_gaps_over_150_ms: usize,
-    /// Garbage bytes and half packets the clients sent, and sessions that ended in the
-    /// middle of a packet.
+    /// Garbage bytes the clients sent between real packets.
     pub garbage_bytes: u64,
     /// Half packets sent.
     pub half_packets: u32,
     /// Sessions ended in the middle of a packet.
     pub mid_packet_exits: u32,
-    /// Forged frames (a wrong key), replays of heard frames, and undecodable frames
-    /// written to radio ports.
+    /// Forged frames (sealed with a wrong key) written to radio ports.
     pub forged_frames: u32,
-    /// Replayed frames written.
+    /// Replays of frames heard on the air, written back.
     pub replayed_frames: u32,
-    /// Garbage frames written.
+    /// Frames of random bytes written (COBS-framed, so the server decodes them).
     pub garbage_frames: u32,
     /// Frames the robots' firmware refused, by cause (only causes seen).
     pub refused_by_cause: std::collections::BTreeMap<&'static str, u64>,
@@ -155,8 +153,9 @@ pub struct LoadReport {
     pub server_frames_dropped: u64,
     /// The most bytes queued for one robot's controller.
     pub server_max_queued_bytes: usize,
-    /// Resident memory of the process (server and clients) 5 s in, at its largest after
-    /// that, and at the end, kB (Linux `/proc/self/status`; 0 elsewhere).
+    /// Resident memory of the process (server and clients) once warmed up (5 s in, or half
+    /// way through a shorter run), at its largest after that, and at the end, kB (Linux
+    /// `/proc/self/status`; 0 elsewhere).
     pub rss_kb: [u64; 3],
 }
 
@@ -194,11 +193,12 @@ pub fn run(opts: &LoadOptions) -> Result<LoadReport, String> {
         })
         .collect();
     let t0 = WallInstant::now();
+    let warm = WallDuration::from_secs_f64((opts.duration_s / 2.0).min(5.0));
     let mut rss = [0u64; 3];
     while WallInstant::now() < until {
         std::thread::sleep(WallDuration::from_millis(500));
         let now = rss_kb();
-        if t0.elapsed() >= WallDuration::from_secs(5) {
+        if t0.elapsed() >= warm {
             if rss[0] == 0 {
                 rss[0] = now;
             }
@@ -269,7 +269,7 @@ pub fn markdown(r: &LoadReport) -> String {
          | radio: forged / replayed / garbage frames written | {} / {} / {} |\n\
          | radio frames the firmware refused, by cause | {} |\n\
          | server: bytes dropped / frames dropped / most bytes queued | {} / {} / {} |\n\
-         | resident memory 5 s in / largest / end | {} / {} / {} kB |\n",
+         | resident memory warmed up / largest / end | {} / {} / {} kB |\n",
         r.clients,
         r.duration_s,
         r.connects,

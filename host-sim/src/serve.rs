@@ -438,8 +438,7 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
                     *bad += 1;
                     input = rest;
                 }
-                Feed::Frame { frame, rest } if r.to_air.len() >= MAX_QUEUED_FRAMES => {
-                    let _ = frame;
+                Feed::Frame { rest, .. } if r.to_air.len() >= MAX_QUEUED_FRAMES => {
                     r.frames_dropped += 1;
                     input = rest;
                 }
