@@ -224,12 +224,7 @@ fn write_nb(s: &mut TcpStream, mut bytes: &[u8]) -> std::io::Result<()> {
 
 /// The refusals by cause that happened, and the frames from unknown senders.
 fn refused_by_cause(s: &firmware::node::NodeStats) -> BTreeMap<&'static str, u32> {
-    let mut by: BTreeMap<&'static str, u32> = protocol::Error::NAMES
-        .iter()
-        .zip(s.refused_by_cause)
-        .filter(|&(_, n)| n > 0)
-        .map(|(&name, n)| (name, n))
-        .collect();
+    let mut by = crate::report::named_counts(&protocol::Error::NAMES, &s.refused_by_cause);
     if s.frames_ignored > 0 {
         by.insert("unknown_sender", s.frames_ignored);
     }

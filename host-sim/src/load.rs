@@ -239,12 +239,10 @@ pub fn run(opts: &LoadOptions) -> Result<LoadReport, String> {
         forged_frames: sum(|l| l.forged.into()) as u32,
         replayed_frames: sum(|l| l.replayed.into()) as u32,
         garbage_frames: sum(|l| l.radio_garbage.into()) as u32,
-        refused_by_cause: protocol::Error::NAMES
-            .iter()
-            .zip(stats.radio_refused)
-            .filter(|&(_, n)| n > 0)
-            .map(|(&name, n)| (name, n))
-            .collect(),
+        refused_by_cause: crate::report::named_counts(
+            &protocol::Error::NAMES,
+            &stats.radio_refused,
+        ),
         server_bytes_dropped: stats.bytes_dropped.iter().sum(),
         server_frames_dropped: stats.radio_dropped.iter().sum(),
         server_max_queued_bytes: stats.max_queued_bytes,

@@ -50,11 +50,19 @@ pub struct RobotReport {
 pub fn fault_counts(
     by_kind: &[u32; Fault::KINDS],
 ) -> std::collections::BTreeMap<&'static str, u32> {
-    by_kind
+    named_counts(&Fault::KIND_NAMES, by_kind)
+}
+
+/// Counts by name (fault kinds, refusal causes), only the non-zero ones.
+pub fn named_counts<T: Copy + Default + PartialOrd>(
+    names: &[&'static str],
+    counts: &[T],
+) -> std::collections::BTreeMap<&'static str, T> {
+    names
         .iter()
-        .zip(Fault::KIND_NAMES)
-        .filter(|(n, _)| **n > 0)
-        .map(|(n, k)| (k, *n))
+        .zip(counts)
+        .filter(|&(_, &n)| n > T::default())
+        .map(|(&name, &n)| (name, n))
         .collect()
 }
 

@@ -29,10 +29,8 @@ use crate::sim::{Brain, Sim};
 
 /// Refusals by cause as text (`bad_tag 3, replayed 12`; `none`).
 pub fn refusals_text(by_cause: &[u64; protocol::Error::KINDS]) -> String {
-    let parts: Vec<String> = protocol::Error::NAMES
+    let parts: Vec<String> = crate::report::named_counts(&protocol::Error::NAMES, by_cause)
         .iter()
-        .zip(by_cause)
-        .filter(|&(_, &n)| n > 0)
         .map(|(name, n)| format!("{name} {n}"))
         .collect();
     if parts.is_empty() {
