@@ -21,7 +21,10 @@
 //! [`crate::traffic`]) are discs of 0.3 m where each is and where it will be in 0.5 and
 //! 1 s, for the search below: a robot beside or behind, or one sonar misses, is still
 //! there. A memory point within 0.5 m of one may be that robot, and any beam that looks
-//! through it clears it. With the radio silent the navigator runs on sonar alone.
+//! through it clears it. An echo of a central disc that a robot heard in its cone
+//! explains (the robot's near side within 0.2 m of the range) is not remembered at all:
+//! put on our own axis it would stand where that robot is not (one passing on the left
+//! would block the way ahead). With the radio silent the navigator runs on sonar alone.
 //!
 //! **Right of way.** Two robots that meet head on (the only robot heard within
 //! [`NavConfig::give_way_m`], ahead within 60° and facing us within 60°) where the way
@@ -103,6 +106,8 @@ const ROBOT_POINT_MM: i32 = 500;
 const CLEAR_NEAR_MM: i32 = 1000;
 /// tan 7.5°, × 1000: the middle half of a 30° beam, for [`CLEAR_NEAR_MM`].
 const CORE_CONE_MILLI: i32 = 132;
+/// An echo this near, mm, the range of a robot heard in its cone is that robot's.
+const EXPLAIN_MM: i32 = 200;
 /// The most robots heard the navigator considers (the nearest).
 pub const NEIGHBOURS: usize = crate::traffic::TRAFFIC_LEN;
 
@@ -325,6 +330,20 @@ fn near_robot<R: Real>(n: &Neighbour<R>, px: R, py: R) -> bool {
     let r = R::from_milli(ROBOT_POINT_MM);
     let (ux, uy) = ((n.x_m - px).abs(), (n.y_m - py).abs());
     ux < r && uy < r && R::dot(ux, ux, uy, uy) < r * r
+}
+
+/// Whether an echo at `r` m on disc `d` is explained by a robot heard (robot frame): the
+/// robot is in the beam's cone and its near side at about that range.
+fn explains<R: Real>(n: &Neighbour<R>, d: &Disc<R>, r: R, cone: R) -> bool {
+    let (qx, qy) = (n.x_m - d.x, n.y_m - d.y);
+    let along = R::dot(qx, d.cos, qy, d.sin);
+    let radius = R::from_milli(NEIGHBOUR_R_MM);
+    if along <= R::ZERO {
+        return false;
+    }
+    let lat = R::cross(qy, d.cos, qx, d.sin).abs();
+    let tol = R::from_milli(EXPLAIN_MM);
+    lat < along * cone + radius && r > along - radius - tol && r < along + tol
 }
 
 /// The body's reach, margin included, for [`Room::obstruct`].
@@ -618,7 +637,13 @@ impl<R: Real> Navigator<R> {
                     p.2 = MEMORY_LEN;
                 }
             }
-            if r >= look {
+            // A central disc's echo explained by a robot heard is that robot's: its disc
+            // already stands for it, where it is, while put on our axis the echo of a
+            // robot passing on the left would stand in our way (a corridor that holds two
+            // robots side by side would hold one). The side discs' echoes stay: they see
+            // a rectangular body's corners, which a neighbour's disc does not hold.
+            let central = d.put_sin == R::ZERO;
+            if r >= look || (central && near.iter().any(|n| explains(n, &d, r, cone))) {
                 continue;
             }
             let (ex, ey) = (d.x + r * d.put_cos, d.y + r * d.put_sin);
