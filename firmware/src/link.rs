@@ -10,10 +10,12 @@
 //! 2. **SYNC0 → SYNC1 → SYNC2**, each waiting up to 1 s for any packet. A reply with the
 //!    expected id advances; another id restarts at SYNC0; a SIP (the server is already
 //!    open) gets a CLOSE, two cycles of draining and a restart; no reply counts a timeout,
-//!    and from the 4th timeout on an OPEN goes out "to dislodge". More than 5 timeouts,
-//!    10 restarts or 50 SYNCs give up.
+//!    and from the 4th timeout on an OPEN goes out "to dislodge" (at once after a SYNC2
+//!    timeout: the server may have answered and now wait for OPEN). More than 5
+//!    timeouts, 10 restarts or 50 SYNCs give up.
 //! 3. The SYNC2 reply's subtype selects the [`RobotModel`]; one cycle later **OPEN (int 1)**.
-//! 4. **CONFIG 1**, repeated every 200 ms until a CONFIG packet arrives or 1 s has passed.
+//! 4. **CONFIG 1**, repeated every 200 ms until a CONFIG packet arrives or 1 s has passed
+//!    (with OPEN again while not a packet has come since OPEN: it may have been lost).
 //!    Its limits replace the model's defaults (zero "Top" values, which would make ARIA
 //!    refuse to move, are ignored).
 //! 5. **Ready**: ENABLE 1, SONAR 1 (each optional), then SETV/SETA/SETRV/SETRA with the
@@ -388,6 +390,8 @@ pub struct Link {
     confirmed_at: Option<Instant>,
     /// Do not repeat ENABLE / SONAR before this.
     repeat_at: Option<Instant>,
+    /// Frames received when OPEN went out: none since, and the OPEN may have been lost.
+    frames_at_open: u32,
 }
 
 impl Link {
@@ -417,6 +421,7 @@ impl Link {
             dislodged: false,
             confirmed_at: None,
             repeat_at: None,
+            frames_at_open: 0,
         }
     }
 
@@ -990,15 +995,19 @@ impl Link {
                     self.send_sync(now, 0);
                 }
             }
-            State::Syncing { sent_at, .. } => {
+            State::Syncing { sent_at, step } => {
                 if now.saturating_since(sent_at) >= self.cfg.sync_timeout {
                     self.sync_timeouts = self.sync_timeouts.saturating_add(1);
                     self.stats.sync_timeouts = self.stats.sync_timeouts.wrapping_add(1);
                     if self.sync_timeouts > self.cfg.max_sync_timeouts {
                         self.give_up(now);
                     } else {
-                        if self.sync_timeouts >= 4 {
-                            // ARIA sends OPEN after the 4th timeout "to dislodge".
+                        // ARIA sends OPEN after the 4th timeout "to dislodge". We do
+                        // also at once when SYNC2 went unanswered: on a noisy line its
+                        // long reply is the packet most often lost, and the server then
+                        // waits for OPEN, deaf to SYNC0. Opened, it answers with SIPs,
+                        // which close it and start the handshake again.
+                        if self.sync_timeouts >= 4 || step == 2 {
                             self.queue(Command::Open(Some(1)));
                             self.dislodged = self.resuming;
                         }
@@ -1019,6 +1028,7 @@ impl Link {
                     self.held = None;
                     self.queue(Command::Open(Some(1)));
                     self.queue(Command::Config(Some(1)));
+                    self.frames_at_open = self.rx.stats().frames;
                     self.set_state(State::Configuring {
                         since: now,
                         requested: now,
@@ -1029,6 +1039,12 @@ impl Link {
                 if now.saturating_since(since) >= self.cfg.config_wait {
                     self.become_ready(now);
                 } else if now.saturating_since(requested) >= self.cfg.config_retry {
+                    // Not a packet since OPEN (no SIP, no CONFIG): the OPEN may have
+                    // been lost on the line, and a server not open ignores CONFIG.
+                    // Again with it (an open server ignores a second OPEN).
+                    if self.rx.stats().frames == self.frames_at_open {
+                        self.queue(Command::Open(Some(1)));
+                    }
                     self.queue(Command::Config(Some(1)));
                     self.set_state(State::Configuring {
                         since,
@@ -1240,6 +1256,8 @@ mod test {
         deaf_to_sync: bool,
         /// XOR the next SIP's XPOS with this (a damaged SIP that still passes the checksum).
         glitch_xpos: u16,
+        /// Lose this many OPENs (a bad line) before one gets through.
+        lose_opens: u8,
         silent_until: Option<Instant>,
         next_sip: Instant,
         x: u16,
@@ -1260,6 +1278,7 @@ mod test {
                 silent_after_hostbaud: false,
                 deaf_to_sync: false,
                 glitch_xpos: 0,
+                lose_opens: 0,
                 silent_until: None,
                 next_sip: Instant::ZERO,
                 x: 0,
@@ -1324,6 +1343,9 @@ mod test {
                             };
                             let n = r.emit(&mut buf).unwrap();
                             out.extend_from_slice(&buf[..n]);
+                        }
+                        (Command::Open(Some(_)), false) if self.lose_opens > 0 => {
+                            self.lose_opens -= 1;
                         }
                         (Command::Open(Some(_)), false) => {
                             // ARCOS zeroes its odometry on OPEN.
@@ -1412,6 +1434,22 @@ mod test {
         run(&mut link, &mut srv, 0, until_ms);
         let x_mm = link.robot().pose.x_mm;
         (link, srv, x_mm)
+    }
+
+    #[test]
+    fn an_open_lost_on_the_line_goes_again_with_the_config_request() {
+        let mut link = Link::new(LinkConfig::default());
+        let mut srv = FakeServer::new();
+        srv.lose_opens = 2;
+        link.connect(ms(0));
+        run(&mut link, &mut srv, 0, 1500);
+        assert!(link.is_ready(), "{:?}", link.state());
+        assert!(link.robot().last_sip.is_some());
+        let opens = srv.ids().iter().filter(|&&id| id == 1).count();
+        assert_eq!(opens, 4, "{:?}", srv.ids()); // SYNC1, the OPEN and 2 again
+        // A server that heard the first OPEN gets no other.
+        let (_, srv, _) = connected(1500);
+        assert_eq!(srv.ids().iter().filter(|&&id| id == 1).count(), 2);
     }
 
     /// [`run`] from `from` in steps of 100 ms while `going` holds, to `limit` at most;
