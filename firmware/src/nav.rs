@@ -45,6 +45,10 @@
 //! The speed is capped so the robot can always stop within the free length straight
 //! ahead (latency, braking and a closing factor), and falls to zero for headings more
 //! than 60° off: it then turns in place.
+//! With two neighbouring discs looking ahead (within 60° of straight ahead or of the
+//! heading) and no reading from either (their SIPs lost on a bad line; one missing
+//! reading is ordinary sonar), the speed is capped at a creep, 0.1 m/s: what they would
+//! see the memory may never have seen.
 //!
 //! **Keep right.** Headings left of the goal cost [`NavConfig::keep_right_rad`] more,
 //! so two robots meeting head on pass each other on the left, with no randomness and
@@ -106,6 +110,8 @@ const ROBOT_POINT_MM: i32 = 500;
 const CLEAR_NEAR_MM: i32 = 1000;
 /// tan 7.5°, × 1000: the middle half of a 30° beam, for [`CLEAR_NEAR_MM`].
 const CORE_CONE_MILLI: i32 = 132;
+/// The most speed, mm/s, with a disc looking ahead that has no reading.
+const BLIND_MM_S: i32 = 100;
 /// An echo this near, mm, the range of a robot heard in its cone is that robot's.
 const EXPLAIN_MM: i32 = 200;
 /// The most robots heard the navigator considers (the nearest).
@@ -824,6 +830,25 @@ impl<R: Real> Navigator<R> {
             .min(self.lim.vel_max_m_s)
             .min(self.speed_cap_m_s(free_ahead))
             * align;
+        // Unknown is not free: a disc looking within 60° of straight ahead or of the
+        // heading with no reading at all (its SIPs lost on a bad line) may face what the
+        // memory never saw; drive no faster than a creep until it reads again.
+        let (hc, hs) = self
+            .dirs
+            .get(self.nearest(heading))
+            .copied()
+            .unwrap_or((R::ONE, R::ZERO));
+        let half = R::from_milli(500);
+        let unseen = |i: usize| {
+            let d = self.discs.get(i);
+            input.range_m.get(i).is_some_and(Option::is_none)
+                && d.is_some_and(|d| d.cos > half || R::dot(d.cos, hc, d.sin, hs) > half)
+        };
+        // (Two neighbouring discs: one reading lost now and then is what any sonar does.)
+        let blind = (1..self.discs.len()).any(|i| unseen(i) && unseen(i - 1));
+        if blind {
+            v = v.min(R::from_milli(BLIND_MM_S));
+        }
         // A rectangle with something within its corners' circle drives (forward along a
         // free heading, or back) but does not turn in place.
         let mut w = if turn_blocked && v <= R::ZERO {
@@ -1038,5 +1063,38 @@ mod test {
         let _ = n.step(&input, &[]);
         let live: [bool; 3] = core::array::from_fn(|k| n.memory[k].live);
         assert_eq!(live, [true, false, false]);
+    }
+
+    /// Two neighbouring discs ahead with no reading (their SIPs lost): the robot creeps
+    /// until they read again. One missing reading alone does not slow it.
+    #[test]
+    fn two_blind_discs_ahead_cap_the_speed_at_a_creep() {
+        let speed = |blind: &[usize]| {
+            let mut n = navigator();
+            let mut range_m = [Some(5.0_f32); 16];
+            for &i in blind {
+                range_m[i] = None;
+            }
+            let input = NavInput {
+                pose: Pose {
+                    x_m: 0.0,
+                    y_m: 0.0,
+                    th_rad: 0.0,
+                },
+                goal: Point { x_m: 5.0, y_m: 0.0 },
+                range_m,
+                fresh: 0xFFFF,
+                vel_m_s: 0.4,
+                now_ms: 100,
+            };
+            n.step(&input, &[]).cmd.vel_m_s
+        };
+        let creep = BLIND_MM_S as f32 / 1000.0;
+        assert!(speed(&[]) > 0.3, "{}", speed(&[]));
+        assert!(speed(&[5]) > 0.3, "{}", speed(&[5]));
+        // Discs 5 and 6 look 30° and 50° right of straight ahead.
+        assert!(speed(&[5, 6]) <= creep + 1e-6, "{}", speed(&[5, 6]));
+        // Behind (discs 11 and 12): no matter.
+        assert!(speed(&[11, 12]) > 0.3, "{}", speed(&[11, 12]));
     }
 }
