@@ -1,8 +1,4 @@
-//! The desktop half of the project: simulated Pioneers that speak ARCOS byte for byte
-//! ([`arcos`]), a world with sonar and contact ([`world`]), TOML scenarios ([`scenario`]),
-//! the lockstep simulation that runs the real firmware Nodes over a simulated radio
-//! ([`sim`]), reports, traces and figures ([`report`]), and the ARIA packet inspector
-//! ([`aria`]).
+#![doc = include_str!("../README.md")]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

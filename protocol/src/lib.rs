@@ -1,21 +1,4 @@
-//! The robots' radio language: neighbour state, consensus goals, mission configuration and
-//! fleet commands, serialized with postcard, framed, integrity-checked and authenticated.
-//!
-//! `no_std`, heap-free, `unsafe`-free. Every buffer is a fixed array sized at compile
-//! time from postcard's `MaxSize` ([`MAX_FRAME_LEN`], [`MAX_STREAM_FRAME_LEN`]).
-//!
-//! Layers:
-//!
-//! * [`msg`]: the messages. Units are in the field names (`x_mm`, `heading_mrad`).
-//! * [`frame`]: one frame = header (version, kind, sender, epoch, sequence) + postcard
-//!   payload + a 128-bit keyed BLAKE2s tag over both + a CRC-16. [`Endpoint::seal`] builds
-//!   frames; [`Endpoint::open`] checks integrity, version, tag, kind and the per-sender
-//!   replay window, then decodes. A datagram link (UDP) carries one frame per datagram.
-//! * [`stream`]: for a byte-stream radio, each frame is COBS-encoded and ends in `0x00`;
-//!   [`StreamDecoder`] is fed any chunking and hands out frames.
-//!
-//! The byte layout is frozen in `WIRE.md` and by golden tests: a changed byte is a
-//! [`PROTOCOL_VERSION`] bump. Decoding never panics on any input.
+#![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
