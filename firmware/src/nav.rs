@@ -1010,6 +1010,22 @@ mod test {
         Navigator::new(&P3DX_SH, NavConfig::standard(), Gains::paper(), lim)
     }
 
+    /// A tick at 100 ms of a robot at the origin facing +x, its goal 5 m ahead.
+    fn at_origin(range_m: [Option<f32>; 16], fresh: u16, vel_m_s: f32) -> NavInput<f32> {
+        NavInput {
+            pose: Pose {
+                x_m: 0.0,
+                y_m: 0.0,
+                th_rad: 0.0,
+            },
+            goal: Point { x_m: 5.0, y_m: 0.0 },
+            range_m,
+            fresh,
+            vel_m_s,
+            now_ms: 100,
+        }
+    }
+
     /// A point `along` m down disc `i`'s beam and `lat` m to its left (robot at the
     /// origin facing +x, so robot frame = world frame).
     fn on_beam(n: &Navigator<f32>, i: usize, along: f32, lat: f32) -> (f32, f32) {
@@ -1048,19 +1064,7 @@ mod test {
             range_m[i] = Some(4.0);
             fresh |= 1 << i;
         }
-        let input = NavInput {
-            pose: Pose {
-                x_m: 0.0,
-                y_m: 0.0,
-                th_rad: 0.0,
-            },
-            goal: Point { x_m: 5.0, y_m: 0.0 },
-            range_m,
-            fresh,
-            vel_m_s: 0.0,
-            now_ms: 100,
-        };
-        let _ = n.step(&input, &[]);
+        let _ = n.step(&at_origin(range_m, fresh, 0.0), &[]);
         let live: [bool; 3] = core::array::from_fn(|k| n.memory[k].live);
         assert_eq!(live, [true, false, false]);
     }
@@ -1075,19 +1079,7 @@ mod test {
             for &i in blind {
                 range_m[i] = None;
             }
-            let input = NavInput {
-                pose: Pose {
-                    x_m: 0.0,
-                    y_m: 0.0,
-                    th_rad: 0.0,
-                },
-                goal: Point { x_m: 5.0, y_m: 0.0 },
-                range_m,
-                fresh: 0xFFFF,
-                vel_m_s: 0.4,
-                now_ms: 100,
-            };
-            n.step(&input, &[]).cmd.vel_m_s
+            n.step(&at_origin(range_m, 0xFFFF, 0.4), &[]).cmd.vel_m_s
         };
         let creep = BLIND_MM_S as f32 / 1000.0;
         assert!(speed(&[]) > 0.3, "{}", speed(&[]));

@@ -1,0 +1,94 @@
+//! Scenario to mission: the goals the consensus must reach, computed centrally (for the
+//! report), and the mission message the operator sends the robots.
+
+use super::*;
+
+/// The central consensus goals of a scenario's formation (the paper's high-level step).
+pub fn central_goals(s: &Scenario) -> Result<Vec<[f64; 2]>, String> {
+    let Some(f) = &s.formation else {
+        return Ok(s
+            .robots
+            .iter()
+            .map(|r| r.goal.unwrap_or([r.start[0], r.start[1]]))
+            .collect());
+    };
+    let m = mission(s).ok_or("formation without a mission")?;
+    let g = firmware::consensus::Graph::of_mission(&m).map_err(|e| format!("{e:?}"))?;
+    let starts: Vec<[f64; 2]> = s.robots.iter().map(|r| [r.start[0], r.start[1]]).collect();
+    if f.mode == FormationMode::Hand {
+        // Hands start L ahead of the centres; the goals are for the hands.
+        let l = f.hand_distance_m;
+        let hands: Vec<[f64; 2]> = s
+            .robots
+            .iter()
+            .map(|r| {
+                [
+                    r.start[0] + l * deg(r.start[2]).cos(),
+                    r.start[1] + l * deg(r.start[2]).sin(),
+                ]
+            })
+            .collect();
+        let goals = g
+            .final_goals(&hands, &f.offsets)
+            .map_err(|e| format!("{e:?}"))?;
+        return Ok(goals[..s.robots.len()].to_vec());
+    }
+    let goals = g
+        .final_goals(&starts, &f.offsets)
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(s.robots
+        .iter()
+        .enumerate()
+        .map(|(i, r)| r.goal.unwrap_or(goals[i]))
+        .collect())
+}
+
+/// The mission message a scenario's formation describes.
+pub fn mission(s: &Scenario) -> Option<Mission> {
+    let f = s.formation.as_ref()?;
+    let n = s.robots.len().min(MAX_ROBOTS);
+    let mut m = Mission {
+        revision: 1,
+        robot_count: n as u8,
+        robot_ids: [0; MAX_ROBOTS],
+        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
+        offsets_mm: [PointMm::default(); MAX_ROBOTS],
+        hand_distance_mm: (f.hand_distance_m * 1000.0).round() as u16,
+        gains: [PGains::default(); MAX_ROBOTS],
+        max_vel_mm_s: (s.controller.vel_max_m_s * 1000.0) as u16,
+        max_rot_vel_mrad_s: (s.controller.rot_vel_max_rad_s * 1000.0) as u16,
+        epsilon_micro: 0,
+    };
+    for (i, r) in s.robots.iter().take(n).enumerate() {
+        m.robot_ids[i] = r.id;
+        m.offsets_mm[i] = PointMm {
+            x_mm: (f.offsets[i][0] * 1000.0).round() as i32,
+            y_mm: (f.offsets[i][1] * 1000.0).round() as i32,
+        };
+    }
+    let slot = |id: u8| s.robots.iter().position(|r| r.id == id);
+    match f.graph {
+        GraphKind::Cycle => {
+            for i in 0..n {
+                m.adjacency_milli[(i + 1) % n][i] = 1000;
+            }
+        }
+        GraphKind::Edges => {
+            for e in &f.edges {
+                if let (Some(from), Some(to)) = (slot(e[0]), slot(e[1])) {
+                    m.adjacency_milli[to][from] = 1000;
+                }
+            }
+        }
+        GraphKind::Complete => {
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j {
+                        m.adjacency_milli[i][j] = 1000;
+                    }
+                }
+            }
+        }
+    }
+    Some(m)
+}
