@@ -125,9 +125,8 @@ impl<R: Real> Brain for Node<R> {
 ///
 /// The fleet's nodes, all of one number type, sit side by side in one vector. Allocated one
 /// by one they would come at the allocator's size-class stride (jemalloc's 6 KiB class:
-/// 96 cache lines), where the same field of every node falls in one cache set out of 32
-/// (a simulated 2 MB cache missed 7.2 times per robot-tick, against 6.3 now); side by
-/// side at their own size (6000 B) they spread over all of them. A robot can be handed
+/// 96 cache lines), where the same field of every node falls in one cache set out of 32;
+/// side by side at their own size (6000 B) they spread over all of them. A robot can be handed
 /// another brain ([`Sim::replace_brain`]: an external client, a test's), which then
 /// answers for it.
 pub struct Brains {
