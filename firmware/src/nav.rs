@@ -110,7 +110,7 @@ const ROBOT_POINT_MM: i32 = 500;
 const CLEAR_NEAR_MM: i32 = 1000;
 /// tan 7.5°, × 1000: the middle half of a 30° beam, for [`CLEAR_NEAR_MM`].
 const CORE_CONE_MILLI: i32 = 132;
-/// The most speed, mm/s, with a disc looking ahead that has no reading.
+/// The most speed, mm/s, while two neighbouring discs looking ahead have no reading.
 const BLIND_MM_S: i32 = 100;
 /// An echo this near, mm, the range of a robot heard in its cone is that robot's.
 const EXPLAIN_MM: i32 = 200;
