@@ -10,9 +10,11 @@ use firmware::model::RobotModel;
 use firmware::odometry::normalize_4096;
 use firmware::time::{Duration, Instant};
 use firmware::wire::{
-    Command, Config, Flags, Receiver, ServerPacket, Sip, SipTail, SonarReading, StallBumpers,
+    Arg, Command, Config, Flags, Receiver, ServerPacket, Sip, SipTail, SonarReading, StallBumpers,
     Sync2Reply,
 };
+
+use crate::mobilesim::{self, Identity, LaserMount, LaserSettings, SimRequest};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -82,9 +84,12 @@ enum Rotate {
 pub struct SimPioneer {
     /// The model it simulates.
     pub model: &'static RobotModel,
-    /// Actual velocities, m/s and rad/s.
+    /// Velocities the wheels are driven at (ramped setpoints), m/s and rad/s.
     vel: f64,
     rot_vel: f64,
+    /// What the wheels actually did over the last step (zero while stalled against
+    /// something), m/s and rad/s: what the SIP reports, as a real controller's encoders.
+    actual: (f64, f64),
     working: Working,
     /// The model's top speeds, m/s and rad/s ([`SimPioneer::tops_of`]).
     tops: (f64, f64),
@@ -125,6 +130,16 @@ pub struct SimPioneer {
     name: String,
     rx: Receiver,
     rng: ChaCha8Rng,
+    /// How it introduces itself (and whether it answers simulator commands).
+    identity: Identity,
+    /// The laser fitted, if any: where it sits, and what the client set.
+    laser: Option<(LaserMount, LaserSettings)>,
+    /// Moved by SIM_SET_POSE since the last scan.
+    laser_moved: bool,
+    /// A SIMSTAT before every SIP (SIM_STAT 2).
+    simstat_each_sip: bool,
+    /// Simulator requests for the simulation to carry out.
+    requests: Vec<SimRequest>,
 }
 
 /// SIP period.
@@ -133,6 +148,8 @@ pub const SIP_CYCLE: Duration = Duration::from_millis(100);
 pub const WATCHDOG: Duration = Duration::from_millis(2000);
 /// One disc per array fires this often.
 pub const SONAR_CYCLE: Duration = Duration::from_millis(40);
+/// A heading command is done within this of its target (MobileSim's tolerance).
+pub const HEAD_DONE_RAD: f64 = 0.0003;
 
 impl SimPioneer {
     /// A controller for `model`, named `name`, seeded for its odometry noise.
@@ -154,6 +171,7 @@ impl SimPioneer {
             e_stop: false,
             vel: 0.0,
             rot_vel: 0.0,
+            actual: (0.0, 0.0),
             last_packet: None,
             next_sip: Instant::ZERO,
             odo: (0.0, 0.0, 0.0),
@@ -168,6 +186,11 @@ impl SimPioneer {
             pending_discs: 0,
             bad_frames: 0,
             watchdog_trips: 0,
+            identity: Identity::Robot,
+            laser: None,
+            laser_moved: false,
+            simstat_each_sip: false,
+            requests: Vec::new(),
         };
         s.reset_session();
         s
@@ -198,6 +221,83 @@ impl SimPioneer {
         self.e_stop = false;
         self.pending_sonar.clear();
         self.pending_discs = 0;
+        // The laser is off and SIMSTAT stopped at every session's start (MobileSim).
+        if let Some((_, settings)) = &mut self.laser {
+            *settings = LaserSettings::default();
+        }
+        self.simstat_each_sip = false;
+    }
+
+    /// Its name (CONFIG's name field; SYNC2's too as a robot).
+    pub fn set_name(&mut self, name: &str) {
+        self.name = name.to_string();
+    }
+
+    /// Introduce itself as `identity` from the next handshake on.
+    pub fn set_identity(&mut self, identity: Identity) {
+        self.identity = identity;
+    }
+
+    /// Fit (or remove) a laser at the model's mount; it stays off until a client turns it
+    /// on (simulator identity only).
+    pub fn fit_laser(&mut self, fitted: bool) {
+        self.laser = fitted.then(|| (LaserMount::of(self.model), LaserSettings::default()));
+    }
+
+    /// The laser's mount and settings while it is on (a scan follows every SIP).
+    pub fn laser_on(&self) -> Option<&(LaserMount, LaserSettings)> {
+        self.laser.as_ref().filter(|(_, s)| s.mode != 0)
+    }
+
+    /// Append a complete scan (ranges in mm, reflectance bytes) after the SIP just sent.
+    pub fn emit_scan(&mut self, ranges_mm: &[u16], reflect: &[u8]) {
+        let Some((_, settings)) = self.laser else {
+            return;
+        };
+        let odo = (
+            round_as(self.odo.0, i16::MIN, i16::MAX),
+            round_as(self.odo.1, i16::MIN, i16::MAX),
+            round_as(self.odo.2.to_degrees(), i16::MIN, i16::MAX),
+        );
+        mobilesim::emit_scan(
+            settings.mode,
+            ranges_mm,
+            reflect,
+            odo,
+            self.laser_moved,
+            &mut self.out,
+        );
+        self.laser_moved = false;
+    }
+
+    /// Does the client want a SIMSTAT before every SIP?
+    pub fn simstat_each_sip(&self) -> bool {
+        self.simstat_each_sip
+    }
+
+    /// Append a SIMSTAT packet with the true pose (m, m, rad).
+    pub fn emit_simstat(&mut self, pose: (f64, f64, f64), timing: mobilesim::Timing) {
+        mobilesim::emit_simstat(pose, timing, &mut self.out);
+    }
+
+    /// Are simulator requests waiting for the simulation?
+    pub fn has_requests(&self) -> bool {
+        !self.requests.is_empty()
+    }
+
+    /// Take the simulator requests that came since the last call.
+    pub fn take_requests(&mut self) -> Vec<SimRequest> {
+        std::mem::take(&mut self.requests)
+    }
+
+    /// The true pose was set from outside (SIM_SET_POSE): the next scan says so.
+    pub fn mark_moved(&mut self) {
+        self.laser_moved = true;
+    }
+
+    /// Odometry back to zero (SIM_RESET).
+    pub fn reset_odometry(&mut self) {
+        self.odo = (0.0, 0.0, 0.0);
     }
 
     /// Return the connection state.
@@ -205,9 +305,24 @@ impl SimPioneer {
         self.state
     }
 
-    /// Return the actual velocities (m/s, rad/s).
+    /// Return the velocities the wheels are driven at (m/s, rad/s).
     pub fn velocity(&self) -> (f64, f64) {
         (self.vel, self.rot_vel)
+    }
+
+    /// Return what the wheels did over the last step (m/s, rad/s): the driven velocities,
+    /// or zero while the robot is stalled.
+    pub fn actual_velocity(&self) -> (f64, f64) {
+        self.actual
+    }
+
+    /// Bring the wheels to rest at once, as a robot found standing: a new client's session
+    /// starts with the robot at rest, whatever the one before left it doing.
+    pub fn halt(&mut self) {
+        self.steady_until = None;
+        self.vel = 0.0;
+        self.rot_vel = 0.0;
+        self.actual = (0.0, 0.0);
     }
 
     /// Return true when the motors are enabled.
@@ -299,7 +414,10 @@ impl SimPioneer {
                         self.state = ServerState::WaitSync2;
                     }
                     _ => {
-                        let name = self.name.clone();
+                        let name = match self.identity {
+                            Identity::Simulator => mobilesim::SIM_NAME.to_string(),
+                            Identity::Robot => self.name.clone(),
+                        };
                         self.emit(ServerPacket::Sync2(Sync2Reply {
                             name: &name,
                             class: "Pioneer",
@@ -343,6 +461,14 @@ impl SimPioneer {
             Command::Config(_) => {
                 let c = self.config_packet();
                 let name = self.name.clone();
+                let c = match self.identity {
+                    Identity::Simulator => Config {
+                        serial_number: mobilesim::SIM_SERIAL,
+                        firmware_version: mobilesim::SIM_FIRMWARE,
+                        ..c
+                    },
+                    Identity::Robot => c,
+                };
                 self.emit(ServerPacket::Config(Config { name: &name, ..c }));
             }
             Command::Enable(on) => self.motors = on,
@@ -416,8 +542,54 @@ impl SimPioneer {
                 self.e_stop = true;
             }
             Command::SetOdometry => self.odo = (0.0, 0.0, 0.0),
+            Command::Raw { id, data } if self.identity == Identity::Simulator => {
+                self.simulator_command(id, data)
+            }
             // PULSE and everything else only feed the watchdog.
             _ => {}
+        }
+    }
+
+    /// A command only a simulator knows (docs/mobilesim.md): the laser's settings, or a
+    /// request for the simulation. Malformed or unknown ones are ignored, as MobileSim
+    /// ignores what it does not know.
+    fn simulator_command(&mut self, id: u8, data: &[u8]) {
+        use mobilesim::cmd;
+        let int = || match Arg::parse(data) {
+            Ok(Arg::Int(v)) => Some(v),
+            Ok(Arg::None) => Some(0),
+            _ => None,
+        };
+        match id {
+            cmd::SIM_SET_POSE => {
+                if let Some(r) = mobilesim::parse_set_pose(data) {
+                    self.requests.push(r);
+                }
+            }
+            cmd::SIM_RESET => self.requests.push(SimRequest::Reset),
+            cmd::SIM_STAT => match int() {
+                Some(1) => self.requests.push(SimRequest::StatOnce),
+                Some(2) => self.simstat_each_sip = true,
+                Some(_) => self.simstat_each_sip = false,
+                None => {}
+            },
+            cmd::SIM_MESSAGE => {
+                if let Ok(Arg::Str(text)) = Arg::parse(data) {
+                    let text = &text[..text.len().min(128)];
+                    let text = String::from_utf8_lossy(text).into_owned();
+                    self.requests.push(SimRequest::Message(text));
+                }
+            }
+            cmd::SIM_EXIT => {
+                if let Some(code) = int() {
+                    self.requests.push(SimRequest::Exit(code));
+                }
+            }
+            _ => {
+                if let (Some((_, settings)), Some(v)) = (&mut self.laser, int()) {
+                    settings.command(id, v);
+                }
+            }
         }
     }
 
@@ -497,8 +669,19 @@ impl SimPioneer {
                 Rotate::Vel(w) => w,
                 Rotate::Head { target_rad } => {
                     let err = wrap(target_rad - self.odo.2);
-                    let s = (2.0 * self.working.rot_decel * err.abs()).sqrt();
-                    s.min(self.working.rot_max) * err.signum()
+                    if err.abs() <= HEAD_DONE_RAD {
+                        // Reached: the heading command is done (the rotation then ramps
+                        // down to rest), as ARCOS and MobileSim end it.
+                        self.rotate = Rotate::Vel(0.0);
+                        0.0
+                    } else {
+                        // The fastest turn that can still stop on the target, one step of
+                        // ramp included (|ω| dt + ω² / 2a ≤ |e|): without the step, the
+                        // ramp lags the braking curve and overshoots.
+                        let (a, dt) = (self.working.rot_decel, dt_s);
+                        let s = ((a * dt).powi(2) + 2.0 * a * err.abs()).sqrt() - a * dt;
+                        s.min(self.working.rot_max) * err.signum()
+                    }
                 }
             };
             (v, w)
@@ -547,6 +730,7 @@ impl SimPioneer {
     /// little less than commanded, as a stalled Pioneer's do not at all).
     #[inline]
     pub fn integrate_odometry(&mut self, v: f64, w: f64, dt_s: f64) {
+        self.actual = (v, w);
         let mut ds = v * dt_s;
         let mut dth = w * dt_s;
         if self.noise.random_frac > 0.0 {
@@ -614,13 +798,15 @@ impl SimPioneer {
         });
     }
 
-    /// Emit a SIP if one is due. (Asked every step, due every tenth: the test is inline,
+    /// Emit a SIP if one is due; say whether it was. (Asked every step, due every tenth: the test is inline,
     /// the SIP is built out of line.)
     #[inline]
-    pub fn poll_sip(&mut self, now: Instant) {
-        if self.sip_due(now) {
+    pub fn poll_sip(&mut self, now: Instant) -> bool {
+        let due = self.sip_due(now);
+        if due {
             self.send_sip(now);
         }
+        due
     }
 
     /// Would [`SimPioneer::poll_sip`] send a SIP at `now`?
@@ -637,10 +823,12 @@ impl SimPioneer {
         }
         let conv = f64::from(self.model.dist_conv_um) / 1000.0;
         let to_units = |mm: f64| round_i64(mm / conv).rem_euclid(65536) as u16;
-        // Wheel speeds from v and ω through DiffConv (as MobileSim does): ω = (R−L)/2 × c.
-        let diff = self.rot_vel / (f64::from(self.model.diff_conv_ppm) / 1e6) / 1000.0;
-        let left = round_as((self.vel - diff) * 1000.0, i16::MIN, i16::MAX);
-        let right = round_as((self.vel + diff) * 1000.0, i16::MIN, i16::MAX);
+        // Wheel speeds from what the wheels did (zero while stalled), through DiffConv
+        // (as MobileSim does): ω = (R−L)/2 × c.
+        let (vel, rot_vel) = self.actual;
+        let diff = rot_vel / (f64::from(self.model.diff_conv_ppm) / 1e6) / 1000.0;
+        let left = round_as((vel - diff) * 1000.0, i16::MIN, i16::MAX);
+        let right = round_as((vel + diff) * 1000.0, i16::MIN, i16::MAX);
         let mut sonar = heapless::Vec::new();
         for r in self.pending_sonar.drain(..) {
             let _ = sonar.push(r);
@@ -653,7 +841,7 @@ impl SimPioneer {
         if self.sonar_on {
             flags |= Flags::SONAR_ALL;
         }
-        let moving = self.vel.abs() > 1e-4 || self.rot_vel.abs() > 1e-4;
+        let moving = vel.abs() > 1e-4 || rot_vel.abs() > 1e-4;
         let th = normalize_4096(round_as(
             self.odo.2 / std::f64::consts::TAU * 4096.0,
             i32::MIN,
@@ -678,7 +866,7 @@ impl SimPioneer {
             sonar,
             tail: SipTail::mobilesim(
                 130,
-                round_as(self.rot_vel.to_degrees() * 10.0, i16::MIN, i16::MAX),
+                round_as(rot_vel.to_degrees() * 10.0, i16::MIN, i16::MAX),
             ),
         };
         // (Emitted as it is, not moved into a `ServerPacket` first: a SIP is the size
@@ -819,6 +1007,37 @@ mod test {
         p.record_sonar(3, 700);
         p.record_sonar(35, 900);
         assert_eq!(sips(&mut p, 200), [(3, 700), (35, 900)]);
+    }
+
+    /// HEAD 90 from rest: the heading gets there and the command ends with the robot at
+    /// rest, within MobileSim's tolerance, not hunting about the target.
+    #[test]
+    fn head_ends_at_rest_on_its_target() {
+        let mut p = SimPioneer::new(&firmware::model::P3DX_SH, "t", OdometryNoise::default(), 1);
+        let mut buf = [0u8; 64];
+        for cmd in [
+            Command::SYNC0,
+            Command::SYNC1,
+            Command::SYNC2,
+            Command::Open(Some(1)),
+            Command::Enable(true),
+            Command::Head { heading_deg: 90 },
+        ] {
+            let n = cmd.emit(&mut buf).unwrap();
+            p.receive(Instant::ZERO, &buf[..n]);
+        }
+        let mut at_rest_ms = None;
+        for step in 0..600u64 {
+            let now = Instant::from_millis(step * 10);
+            let (v, w) = p.step(now, 0.01);
+            p.integrate_odometry(v, w, 0.01);
+            if w == 0.0 && matches!(p.rotate, Rotate::Vel(_)) {
+                at_rest_ms.get_or_insert(step * 10);
+            }
+        }
+        let err_deg = (p.odo.2 - std::f64::consts::FRAC_PI_2).to_degrees();
+        assert!(err_deg.abs() < 0.05, "{err_deg}° off");
+        assert!(at_rest_ms.is_some_and(|t| t < 3000), "{at_rest_ms:?}");
     }
 
     #[test]

@@ -8,6 +8,8 @@ pub mod aria;
 pub mod bench;
 pub mod drive;
 pub mod load;
+pub mod map;
+pub mod mobilesim;
 pub mod orca;
 pub mod report;
 pub mod scenario;

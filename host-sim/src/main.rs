@@ -74,16 +74,37 @@ enum Cmd {
         out: PathBuf,
     },
     /// Serve a real-time simulation to ARIA clients over TCP, MobileSim's way: robot k
-    /// on PORT + k − 1. Robots with no client run the firmware internally.
+    /// on PORT + k − 1. Robots of a scenario with no client run the firmware internally;
+    /// with -m or -r (MobileSim's options) the robots stand until a client drives them.
     Serve {
-        /// Scenario name or path (default: case3).
-        #[arg(default_value = "case3")]
-        scenario: String,
+        /// Scenario name or path (default: case3; not with -m or -r).
+        #[arg(conflicts_with_all = ["map", "robot"])]
+        scenario: Option<String>,
+        /// MobileSim's -m: an ARIA .map world (lines are walls, points obstacles, the
+        /// first RobotHome the start).
+        #[arg(short = 'm', long)]
+        map: Option<PathBuf>,
+        /// MobileSim's -r MODEL[:NAME]: a robot (repeat; in command-line order, robot k
+        /// 1 m × k to the right of the home). Default: one p3dx-sh.
+        #[arg(short = 'r', long)]
+        robot: Vec<host_sim::serve::RobotArg>,
+        /// Introduce the robots as real robots (SYNC2 name robot<id>, serial HOSTSIM), not
+        /// as MobileSim: no simulated laser or simulator commands.
+        #[arg(long)]
+        robot_identity: bool,
+        /// MobileSim's --nogui / --noninteractive: accepted (there is no window).
+        #[arg(
+            long,
+            alias = "no-gui",
+            alias = "noninteractive",
+            alias = "non-interactive"
+        )]
+        nogui: bool,
         /// Address to listen on.
         #[arg(long, default_value = "127.0.0.1")]
         host: String,
         /// Port of robot 1.
-        #[arg(long, default_value_t = 8101)]
+        #[arg(short = 'p', long, default_value_t = 8101)]
         port: u16,
         /// Simulated seconds per wall second.
         #[arg(long, default_value_t = 1.0)]
@@ -376,6 +397,10 @@ fn main() -> ExitCode {
         },
         Cmd::Serve {
             scenario,
+            map,
+            robot,
+            robot_identity,
+            nogui: _,
             host,
             port,
             speed,
@@ -384,9 +409,21 @@ fn main() -> ExitCode {
             radio_port,
             external,
         } => (|| {
-            let sc = Scenario::load(&scenario)?;
+            let mobilesim = map.is_some() || !robot.is_empty();
+            let sc = if mobilesim {
+                host_sim::serve::mobilesim_scenario(map.as_deref(), &robot)?
+            } else {
+                Scenario::load(scenario.as_deref().unwrap_or("case3"))?
+            };
             let seed = sc.seed;
             let mut sim = Sim::new(sc, seed)?;
+            let mut external = external;
+            if mobilesim {
+                for (r, arg) in sim.robots.iter_mut().zip(&robot) {
+                    r.pioneer.set_name(&arg.name);
+                }
+                external = sim.robots.iter().map(|r| r.id).collect();
+            }
             let opts = host_sim::serve::ServeOptions {
                 host,
                 port,
@@ -395,6 +432,11 @@ fn main() -> ExitCode {
                 log_bytes,
                 radio_port,
                 external,
+                identity: if robot_identity {
+                    host_sim::mobilesim::Identity::Robot
+                } else {
+                    host_sim::mobilesim::Identity::Simulator
+                },
             };
             let listeners = host_sim::serve::bind(&sim, &opts)
                 .map_err(|e| format!("{}:{port}: {e}", opts.host))?;
@@ -432,6 +474,10 @@ fn main() -> ExitCode {
                 "radio frames the robots refused: {}",
                 host_sim::serve::refusals_text(&stats.radio_refused)
             );
+            if let Some(code) = stats.exit_code {
+                // SIM_EXIT: the code the client asked for, as MobileSim exits.
+                std::process::exit(code);
+            }
             Ok(())
         })(),
         Cmd::Drive {

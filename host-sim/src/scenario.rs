@@ -39,6 +39,13 @@ pub struct Scenario {
     /// The radio between robots.
     #[serde(default)]
     pub radio: RadioCfg,
+    /// An ARIA `.map` file (relative to this file): its lines are walls, its points
+    /// obstacles, besides `obstacles`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map: Option<String>,
+    /// The map's obstacles once read, each with where it came from (for messages).
+    #[serde(skip)]
+    pub map_obstacles: Vec<(Obstacle, String)>,
 }
 
 fn one() -> u64 {
@@ -139,6 +146,14 @@ pub struct RobotCfg {
     /// Fit only the front sonar ring (8 discs), as on the paper's P3-AT.
     #[serde(default)]
     pub front_sonar_only: bool,
+    /// Fit a laser (an LMS-200 at the model's mount), for ARIA programs to turn on; the
+    /// firmware does not use it.
+    #[serde(default = "fitted")]
+    pub laser: bool,
+}
+
+fn fitted() -> bool {
+    true
 }
 
 /// A robot model by its ARCOS subtype, as scenario files name it.
@@ -275,6 +290,8 @@ pub struct Noise {
     /// Skid-steer slip of the P3-AT: its body turns this fraction less than its wheels
     /// (and its odometry) say.
     pub skid_slip: f64,
+    /// Laser range noise, standard deviation, m.
+    pub laser_sigma_m: f64,
 }
 
 /// The radio.
@@ -450,11 +467,24 @@ impl Scenario {
 
     /// Parse TOML read from `file` (for the errors), and check every value.
     pub fn from_toml_named(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
-        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
+        let mut s: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
             file: file.to_string(),
             at: e.span().map(|r| line_col(text, r.start)),
             message: e.message().trim_end().to_string(),
         })?;
+        if let Some(m) = &s.map {
+            // Relative to the scenario file (to the working directory for inline text).
+            let dir = std::path::Path::new(file)
+                .parent()
+                .filter(|_| file != "(inline)")
+                .unwrap_or(std::path::Path::new(""));
+            let map = crate::map::Map::load(&dir.join(m)).map_err(|e| ScenarioError {
+                file: e.file.clone(),
+                at: Some((e.line, 1)),
+                message: e.message,
+            })?;
+            s.map_obstacles = map_obstacles(&map, m);
+        }
         s.validate().map_err(|b| ScenarioError {
             file: file.to_string(),
             at: offset_of(text, &b.path).map(|o| line_col(text, o)),
@@ -551,6 +581,7 @@ impl Scenario {
         probability(&noise("serial_corrupt"), n.serial_corrupt)?;
         probability(&noise("serial_drop"), n.serial_drop)?;
         probability(&noise("skid_slip"), n.skid_slip)?;
+        at_least_0(&noise("laser_sigma_m"), n.laser_sigma_m)?;
         let r = &self.radio;
         let radio = |k| [Key("radio"), Key(k)];
         at_least_0(&radio("latency_ms"), r.latency_ms)?;
@@ -600,10 +631,7 @@ impl Scenario {
                 if clearance(&body, o) <= 0.0 {
                     return Err(bad(
                         &at("start"),
-                        format!(
-                            "{who} starts overlapping obstacles[{j}] ({})",
-                            self.obstacles[j].kind()
-                        ),
+                        format!("{who} starts overlapping {}", self.obstacle_name(j)),
                     ));
                 }
             }
@@ -624,8 +652,8 @@ impl Scenario {
                             &at("goal"),
                             format!(
                                 "{who}'s goal is within its half-width ({half} m) of \
-                                 obstacles[{j}] ({}): it cannot get there",
-                                self.obstacles[j].kind()
+                                 {}: it cannot get there",
+                                self.obstacle_name(j)
                             ),
                         ));
                     }
@@ -744,9 +772,22 @@ impl Scenario {
     pub(crate) fn obstacle_shapes(&self) -> Result<Vec<Shape>, (usize, Bad)> {
         self.obstacles
             .iter()
+            .chain(self.map_obstacles.iter().map(|(o, _)| o))
             .enumerate()
             .map(|(i, o)| o.shape().map_err(|b| (i, b)))
             .collect()
+    }
+
+    /// Obstacle `j` of [`Scenario::obstacle_shapes`], for messages: `obstacles[2] (a box)`,
+    /// or the map's, by file and line.
+    fn obstacle_name(&self, j: usize) -> String {
+        match self.obstacles.get(j) {
+            Some(o) => format!("obstacles[{j}] ({})", o.kind()),
+            None => self
+                .map_obstacles
+                .get(j - self.obstacles.len())
+                .map_or_else(|| format!("obstacle {j}"), |(_, at)| at.clone()),
+        }
     }
 }
 
@@ -827,6 +868,30 @@ impl Obstacle {
     }
 }
 
+/// A map's lines as walls and its points as boxes of its resolution (a line with both
+/// ends at one place is a point), each named by the map file `name` and its line.
+pub fn map_obstacles(map: &crate::map::Map, name: &str) -> Vec<(Obstacle, String)> {
+    let cell = map.resolution_m;
+    let point = |c: [f64; 2]| Obstacle::Box {
+        center: c,
+        size: [cell, cell],
+        angle_deg: 0.0,
+    };
+    let lines = map.lines.iter().map(|&(from, to, line)| {
+        let o = if from == to {
+            point(from)
+        } else {
+            Obstacle::Wall { from, to }
+        };
+        (o, format!("the wall of {name} line {line}"))
+    });
+    let points = map
+        .points
+        .iter()
+        .map(|&(p, line)| (point(p), format!("the point of {name} line {line}")));
+    lines.chain(points).collect()
+}
+
 /// The shipped scenario names.
 pub fn names() -> String {
     BUILTIN
@@ -849,6 +914,7 @@ pub fn circle_swap(n: usize, radius_m: f64, time_limit_s: f64) -> Scenario {
                 start: [x, y, (a + std::f64::consts::PI).to_degrees()],
                 goal: Some([-x, -y]),
                 front_sonar_only: false,
+                laser: true,
             }
         })
         .collect();
@@ -861,6 +927,8 @@ pub fn circle_swap(n: usize, radius_m: f64, time_limit_s: f64) -> Scenario {
         robots,
         formation: None,
         obstacles: Vec::new(),
+        map: None,
+        map_obstacles: Vec::new(),
         noise: Noise::default(),
         // Neighbours within 10 m hear each other: the fleet's radio traffic grows with N,
         // not N².
@@ -964,6 +1032,7 @@ fn room_layout(
             start: [s[0], s[1], rng.gen_range(-180.0..180.0)],
             goal: None,
             front_sonar_only: false,
+            laser: true,
         });
     }
     // Goals: free of obstacles and of each other (not of the starts: robots leave them).
@@ -987,5 +1056,7 @@ fn room_layout(
             range_m: 15.0,
             ..RadioCfg::default()
         },
+        map: None,
+        map_obstacles: Vec::new(),
     })
 }

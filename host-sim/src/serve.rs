@@ -25,6 +25,7 @@ use firmware::time::Instant;
 use protocol::Phase;
 use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
 
+use crate::mobilesim::Identity;
 use crate::sim::{Brain, Sim};
 
 /// Refusals by cause as text (`bad_tag 3, replayed 12`; `none`).
@@ -159,6 +160,9 @@ pub struct ServeOptions {
     /// first client, so a late-booting external robot (a board in QEMU) does not find its
     /// own internal stand-in already agreed with the others under its id.
     pub external: Vec<u8>,
+    /// How the robots introduce themselves: as MobileSim (ARIA then uses the simulated
+    /// laser and the simulator commands), or as real robots.
+    pub identity: Identity,
 }
 
 impl Default for ServeOptions {
@@ -172,6 +176,7 @@ impl Default for ServeOptions {
             log_bytes: None,
             radio_port: None,
             external: Vec::new(),
+            identity: Identity::Simulator,
         }
     }
 }
@@ -233,6 +238,8 @@ pub struct ServeStats {
     pub radio_refused: [u64; protocol::Error::KINDS],
     /// The most bytes queued for any robot's controller at the end of a step.
     pub max_queued_bytes: usize,
+    /// The exit code a client asked for with SIM_EXIT, if one did.
+    pub exit_code: Option<i32>,
 }
 
 impl ServeStats {
@@ -306,7 +313,14 @@ pub fn run(
         radio_dropped: vec![0; n],
         radio_refused: [0; protocol::Error::KINDS],
         max_queued_bytes: 0,
+        exit_code: None,
     };
+    for r in &mut sim.robots {
+        r.pioneer.set_identity(opts.identity);
+    }
+    sim.wall_speed = opts.speed;
+    // When a client asked to exit: MobileSim goes 1.5 s later (its last words sent).
+    let mut exit_at: Option<WallInstant> = None;
     let idle: Vec<usize> = (0..n)
         .filter(|&k| opts.external.contains(&sim.robots[k].id))
         .collect();
@@ -320,7 +334,9 @@ pub fn run(
             .duration_s
             .is_some_and(|d| sim.now_ms as f64 >= d * 1000.0)
             || stop(sim)
+            || exit_at.is_some_and(|t| WallInstant::now() >= t)
         {
+            stats.exit_code = sim.exit_code;
             for k in 0..n {
                 stats.count_refusals(&sim.brains[k]);
             }
@@ -339,7 +355,10 @@ pub fn run(
                 slot.client = Some(stream);
                 *slot.pipe.borrow_mut() = Pipe::default();
                 stats.clients[k] += 1;
+                // A fresh session, with the robot at rest (the internal firmware may
+                // have left it driving).
                 sim.robots[k].pioneer.disconnect();
+                sim.robots[k].pioneer.halt();
                 stats.count_refusals(&sim.brains[k]);
                 sim.replace_brain(
                     k,
@@ -371,6 +390,15 @@ pub fn run(
             }
         }
         sim.step();
+        for (id, text) in sim.messages.drain(..) {
+            eprintln!("host-sim: robot {id}: {text}");
+        }
+        if let Some(code) = sim.exit_code
+            && exit_at.is_none()
+        {
+            eprintln!("host-sim: a client asked to exit with code {code}; exiting in 1.5 s");
+            exit_at = Some(WallInstant::now() + WallDuration::from_millis(1500));
+        }
         for (k, slot) in slots.iter_mut().enumerate() {
             let mut r = slot.radio.borrow_mut();
             stats.radio_in[k] = r.frames_in;
@@ -476,4 +504,90 @@ fn drain(c: &mut TcpStream, buf: &mut [u8], mut take: impl FnMut(&[u8])) -> bool
         }
     }
     false
+}
+
+/// A robot asked for on MobileSim's command line: `-r MODEL[:NAME]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotArg {
+    /// The model.
+    pub model: crate::scenario::ModelName,
+    /// Its name (CONFIG's name field); the model's when not given.
+    pub name: String,
+}
+
+impl std::str::FromStr for RobotArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        use crate::scenario::ModelName;
+        let (model, name) = s.split_once(':').unwrap_or((s, ""));
+        let all = [
+            ModelName::P3dxSh,
+            ModelName::P3atSh,
+            ModelName::P3dx,
+            ModelName::P3at,
+        ];
+        let model = all.into_iter().find(|m| m.name() == model).ok_or_else(|| {
+            let names: Vec<&str> = all.iter().map(|m| m.name()).collect();
+            format!(
+                "unknown robot model {model:?} (expected MODEL[:NAME], MODEL one of: {})",
+                names.join(", ")
+            )
+        })?;
+        Ok(RobotArg {
+            model,
+            name: if name.is_empty() {
+                model.name().to_string()
+            } else {
+                name.to_string()
+            },
+        })
+    }
+}
+
+/// MobileSim's world: the map's walls and points (none without a map), and one robot per
+/// `-r` (one `p3dx-sh` without any), in command-line order, robot k (from 0) at the map's
+/// `RobotHome` (else `Dock`, else the origin) moved 1 m × k toward −y. No robot has a
+/// mission: each stands until a client drives it (serve them all as external).
+pub fn mobilesim_scenario(
+    map: Option<&std::path::Path>,
+    robots: &[RobotArg],
+) -> Result<crate::scenario::Scenario, String> {
+    use crate::scenario::ModelName;
+    let default = [RobotArg {
+        model: ModelName::P3dxSh,
+        name: ModelName::P3dxSh.name().into(),
+    }];
+    let robots = if robots.is_empty() { &default } else { robots };
+    if robots.len() > 255 {
+        return Err(format!("{} robots: at most 255", robots.len()));
+    }
+    let (map_text, home) = match map {
+        Some(p) => {
+            let m = crate::map::Map::load(p).map_err(|e| e.to_string())?;
+            (Some(p.display().to_string()), m.home)
+        }
+        None => (None, None),
+    };
+    let home = home.unwrap_or([0.0, 0.0, 0.0]);
+    // As a scenario file, so every check a file gets applies (robots on the map, apart).
+    let mut toml = String::from("name = \"mobilesim\"\ntime_limit_s = 1e9\n");
+    if let Some(m) = &map_text {
+        toml.push_str(&format!("map = {}\n", toml_string(m)));
+    }
+    for (k, r) in robots.iter().enumerate() {
+        let (x, y) = (home[0], home[1] - k as f64);
+        toml.push_str(&format!(
+            "[[robots]]\nid = {}\nmodel = \"{}\"\nstart = [{x:?}, {y:?}, {:?}]\ngoal = [{x:?}, {y:?}]\n",
+            k + 1,
+            r.model.name(),
+            home[2]
+        ));
+    }
+    crate::scenario::Scenario::from_toml_named(&toml, "(command line)")
+        .map_err(|e| format!("the robots on the map: {}", e.message))
+}
+
+/// A TOML basic string of `s`.
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
 }

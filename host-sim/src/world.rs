@@ -16,7 +16,8 @@ impl V2 {
     pub const fn new(x: f64, y: f64) -> Self {
         V2 { x, y }
     }
-    fn sub(self, o: V2) -> V2 {
+    /// `self − o`.
+    pub(crate) fn sub(self, o: V2) -> V2 {
         V2::new(self.x - o.x, self.y - o.y)
     }
     fn add(self, o: V2) -> V2 {
@@ -25,10 +26,12 @@ impl V2 {
     fn scale(self, k: f64) -> V2 {
         V2::new(self.x * k, self.y * k)
     }
-    fn dot(self, o: V2) -> f64 {
+    /// The dot product.
+    pub(crate) fn dot(self, o: V2) -> f64 {
         self.x * o.x + self.y * o.y
     }
-    fn cross(self, o: V2) -> f64 {
+    /// The cross product's z (positive: `o` is counter-clockwise of `self`).
+    pub(crate) fn cross(self, o: V2) -> f64 {
         self.x * o.y - self.y * o.x
     }
     /// Length.

@@ -13,6 +13,7 @@
 
 mod brains;
 mod mission;
+mod mobilesim;
 mod neighbours;
 mod physics;
 mod radio;
@@ -204,6 +205,15 @@ pub struct Sim {
     next_shapes: Vec<Shape>,
     next_bounds: Vec<(V2, f64)>,
     ticked: Vec<usize>,
+    /// The laser's noise (apart from the sonar's, so a client's laser leaves the rest of a
+    /// run as it was).
+    laser_rng: ChaCha8Rng,
+    /// SIM_MESSAGE texts from clients, by robot id, for the server to log.
+    pub messages: Vec<(u8, String)>,
+    /// A client asked the simulator to exit with this code (SIM_EXIT).
+    pub exit_code: Option<i32>,
+    /// Simulated seconds per wall second the server keeps to (SIMSTAT reports it).
+    pub wall_speed: f64,
     /// Every robot's footprint is a disc (P3-DX), which is its own bounding circle: a
     /// move is the disc moved, and the clearance of two is worked out from their bounds.
     all_discs: bool,
@@ -314,6 +324,7 @@ impl Sim {
             if r.front_sonar_only {
                 pioneer.sonar_count = 8;
             }
+            pioneer.fit_laser(r.laser);
             robots.push(SimRobot {
                 id: r.id,
                 model,
@@ -378,6 +389,10 @@ impl Sim {
             next_shapes: Vec::new(),
             next_bounds: Vec::new(),
             ticked: Vec::new(),
+            laser_rng: rand::SeedableRng::seed_from_u64(seed ^ 0x006c_6173_6572),
+            messages: Vec::new(),
+            exit_code: None,
+            wall_speed: 1.0,
             all_discs: false,
         })
         .map(|mut sim: Sim| {
@@ -463,6 +478,9 @@ impl Sim {
             if n > 0 {
                 let bytes = self.serial(&buf[..n]);
                 self.robots[i].pioneer.receive(now, &bytes);
+                if self.robots[i].pioneer.has_requests() {
+                    self.simulator_requests(i);
+                }
             }
             // The buffer holds any frame (asserted below), so no error stops this loop
             // early; a Node counts any in its `seal_errors`.
@@ -491,7 +509,15 @@ impl Sim {
                     }
                 }
             }
-            self.robots[i].pioneer.poll_sip(now);
+            let pioneer = &mut self.robots[i].pioneer;
+            if pioneer.simstat_each_sip() && pioneer.sip_due(now) {
+                let (pose, timing) = (self.robots[i].pose, self.timing());
+                self.robots[i].pioneer.emit_simstat(pose, timing);
+            }
+            // A scan follows every SIP while a client has the laser on.
+            if self.robots[i].pioneer.poll_sip(now) && self.robots[i].pioneer.laser_on().is_some() {
+                self.laser_scan(i);
+            }
             if self.robots[i].pioneer.has_output() {
                 let mut out = std::mem::take(&mut self.serial_out);
                 self.robots[i].pioneer.swap_output(&mut out);
