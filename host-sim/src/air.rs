@@ -312,7 +312,12 @@ mod test {
                 if rng.gen_bool(0.01) {
                     assert_eq!(
                         air.len(),
-                        reference.0.values().flatten().map(|f| f.2.len()).sum()
+                        reference
+                            .0
+                            .values()
+                            .flatten()
+                            .map(|f| f.2.len())
+                            .sum::<usize>()
                     );
                 }
             }

@@ -140,6 +140,10 @@ pub struct SimPioneer {
     simstat_each_sip: bool,
     /// Simulator requests for the simulation to carry out.
     requests: Vec<SimRequest>,
+    /// Each disc's latest range, mm (0: none yet), for the browser view.
+    latest_sonar_mm: [u16; 16],
+    /// The latest laser scan sent, mm.
+    last_scan_mm: Vec<u16>,
 }
 
 /// SIP period.
@@ -191,6 +195,8 @@ impl SimPioneer {
             laser_moved: false,
             simstat_each_sip: false,
             requests: Vec::new(),
+            latest_sonar_mm: [0; 16],
+            last_scan_mm: Vec::new(),
         };
         s.reset_session();
         s
@@ -268,6 +274,19 @@ impl SimPioneer {
             &mut self.out,
         );
         self.laser_moved = false;
+        self.last_scan_mm.clear();
+        self.last_scan_mm.extend_from_slice(ranges_mm);
+    }
+
+    /// Each sonar disc's latest range, mm (0 before its first reading).
+    pub fn latest_sonar_mm(&self) -> &[u16; 16] {
+        &self.latest_sonar_mm
+    }
+
+    /// The latest laser scan and its settings, while the laser is on.
+    pub fn last_scan(&self) -> Option<(&LaserSettings, &[u16])> {
+        let (_, settings) = self.laser_on()?;
+        Some((settings, &self.last_scan_mm))
     }
 
     /// Does the client want a SIMSTAT before every SIP?
@@ -792,6 +811,9 @@ impl SimPioneer {
             self.pending_sonar.retain(|r| r.number != disc);
         }
         self.pending_discs |= bit;
+        if let Some(r) = self.latest_sonar_mm.get_mut(usize::from(disc)) {
+            *r = range_mm;
+        }
         self.pending_sonar.push(SonarReading {
             number: disc,
             range_mm,

@@ -15,4 +15,5 @@ pub mod report;
 pub mod scenario;
 pub mod serve;
 pub mod sim;
+pub mod view;
 pub mod world;

@@ -46,6 +46,10 @@ enum Cmd {
         /// The navigation controller (default: the scenario's).
         #[arg(long)]
         controller: Option<Algorithm>,
+        /// Also write OUT/NAME.html: a self-contained replay (play, pause, scrub, speed,
+        /// trails, the speed plots) to open in a browser.
+        #[arg(long)]
+        html: bool,
     },
     /// Run the navigation suite: scenario families over seeds, clean and noisy, with each
     /// controller; write DIR/bench.md, DIR/bench.json and DIR/failed/*.svg.
@@ -92,6 +96,10 @@ enum Cmd {
         /// as MobileSim: no simulated laser or simulator commands.
         #[arg(long)]
         robot_identity: bool,
+        /// Serve the browser view at http://HOST:PORT/: the world, the robots with their
+        /// phase, sonar cones and laser rays, live.
+        #[arg(long, value_name = "HOST:PORT")]
+        view: Option<String>,
         /// MobileSim's --nogui / --noninteractive: accepted (there is no window).
         #[arg(
             long,
@@ -242,6 +250,7 @@ fn run(
     out: &PathBuf,
     report_path: Option<&PathBuf>,
     controller: Option<Algorithm>,
+    html: bool,
 ) -> Result<bool, String> {
     let mut sc = Scenario::load(name)?;
     if let Some(c) = controller {
@@ -288,14 +297,21 @@ fn run(
         out.join(format!("{}-speeds.svg", rep.scenario)),
         &report::speeds_svg(&sim),
     )?;
+    if html {
+        write(
+            base.with_extension("html"),
+            &host_sim::view::replay_html(&sim),
+        )?;
+    }
     // A closed pipe (`| head`) is not an error worth a panic.
     let mut stdout = std::io::stdout();
     let _ = write!(stdout, "{}", rep.summary());
     let _ = writeln!(
         stdout,
-        "  wrote {}/{}.json, -trace.csv, -trajectories.svg, -speeds.svg",
+        "  wrote {}/{}.json, -trace.csv, -trajectories.svg, -speeds.svg{}",
         out.display(),
-        rep.scenario
+        rep.scenario,
+        if html { ", .html" } else { "" }
     );
     Ok(rep.success)
 }
@@ -379,6 +395,7 @@ fn main() -> ExitCode {
         out: "out".into(),
         report: None,
         controller: None,
+        html: false,
     });
     let result = match cmd {
         Cmd::Run {
@@ -387,7 +404,8 @@ fn main() -> ExitCode {
             out,
             report,
             controller,
-        } => match run(&scenario, seed, &out, report.as_ref(), controller) {
+            html,
+        } => match run(&scenario, seed, &out, report.as_ref(), controller, html) {
             Ok(true) => Ok(()),
             Ok(false) => {
                 eprintln!("host-sim: the run did not succeed");
@@ -400,6 +418,7 @@ fn main() -> ExitCode {
             map,
             robot,
             robot_identity,
+            view,
             nogui: _,
             host,
             port,
@@ -437,9 +456,13 @@ fn main() -> ExitCode {
                 } else {
                     host_sim::mobilesim::Identity::Simulator
                 },
+                view,
             };
             let listeners = host_sim::serve::bind(&sim, &opts)
                 .map_err(|e| format!("{}:{port}: {e}", opts.host))?;
+            if let Some(v) = &listeners.view {
+                println!("view on http://{}/", v.local_addr());
+            }
             for (k, (r, l)) in sim.robots.iter().zip(&listeners.aria).enumerate() {
                 let addr = l.local_addr().map_err(|e| e.to_string())?;
                 match listeners.radio.get(k).map(TcpListener::local_addr) {

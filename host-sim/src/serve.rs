@@ -163,6 +163,8 @@ pub struct ServeOptions {
     /// How the robots introduce themselves: as MobileSim (ARIA then uses the simulated
     /// laser and the simulator commands), or as real robots.
     pub identity: Identity,
+    /// Serve the browser view on this address (`HOST:PORT`; port 0: any free port).
+    pub view: Option<String>,
 }
 
 impl Default for ServeOptions {
@@ -177,6 +179,7 @@ impl Default for ServeOptions {
             radio_port: None,
             external: Vec::new(),
             identity: Identity::Simulator,
+            view: None,
         }
     }
 }
@@ -189,6 +192,8 @@ pub struct Listeners {
     pub aria: Vec<TcpListener>,
     /// Radio, same order; empty without a radio port.
     pub radio: Vec<TcpListener>,
+    /// The browser view, when the options ask for one.
+    pub view: Option<crate::view::View>,
 }
 
 impl Listeners {
@@ -270,6 +275,10 @@ pub fn bind(sim: &Sim, opts: &ServeOptions) -> std::io::Result<Listeners> {
             Some(p) => bind_ports(sim, &opts.host, p)?,
             None => Vec::new(),
         },
+        view: match &opts.view {
+            Some(addr) => Some(crate::view::View::bind(addr).map_err(std::io::Error::other)?),
+            None => None,
+        },
     })
 }
 
@@ -283,6 +292,10 @@ pub fn run(
 ) -> ServeStats {
     let n = sim.robots.len();
     let mut radio_listeners = listeners.radio.into_iter();
+    let view = listeners.view;
+    if let Some(v) = &view {
+        v.set_world(&crate::view::world_json(sim));
+    }
     let mut slots: Vec<Slot> = listeners
         .aria
         .into_iter()
@@ -390,6 +403,12 @@ pub fn run(
             }
         }
         sim.step();
+        if let Some(v) = &view
+            && sim.now_ms.is_multiple_of(crate::sim::SAMPLE_MS)
+            && v.watched()
+        {
+            v.publish(&crate::view::frame_json(sim));
+        }
         for (id, text) in sim.messages.drain(..) {
             eprintln!("host-sim: robot {id}: {text}");
         }
