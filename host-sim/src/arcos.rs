@@ -990,22 +990,29 @@ pub fn wrap(a: f64) -> f64 {
 mod test {
     use super::*;
 
-    /// A disc read twice before a SIP goes out is in that SIP once, with the later range
-    /// (after the readings between), and the next SIP starts afresh.
-    #[test]
-    fn a_disc_read_twice_is_in_the_sip_once_with_its_later_range() {
-        use firmware::wire::{Command, Receiver, ServerPacket};
+    /// A P3-DX controller after SYNC0, SYNC1, SYNC2 and OPEN, then `then`, all at time 0.
+    fn opened(then: &[Command<'_>]) -> SimPioneer {
         let mut p = SimPioneer::new(&firmware::model::P3DX_SH, "t", OdometryNoise::default(), 1);
         let mut buf = [0u8; 64];
-        for cmd in [
+        let handshake = [
             Command::SYNC0,
             Command::SYNC1,
             Command::SYNC2,
             Command::Open(Some(1)),
-        ] {
+        ];
+        for cmd in handshake.iter().chain(then) {
             let n = cmd.emit(&mut buf).unwrap();
             p.receive(Instant::ZERO, &buf[..n]);
         }
+        p
+    }
+
+    /// A disc read twice before a SIP goes out is in that SIP once, with the later range
+    /// (after the readings between), and the next SIP starts afresh.
+    #[test]
+    fn a_disc_read_twice_is_in_the_sip_once_with_its_later_range() {
+        use firmware::wire::{Receiver, ServerPacket};
+        let mut p = opened(&[]);
         let sips = |p: &mut SimPioneer, at_ms: u64| {
             p.take_output();
             p.poll_sip(Instant::from_millis(at_ms));
@@ -1035,19 +1042,7 @@ mod test {
     /// rest, within MobileSim's tolerance, not hunting about the target.
     #[test]
     fn head_ends_at_rest_on_its_target() {
-        let mut p = SimPioneer::new(&firmware::model::P3DX_SH, "t", OdometryNoise::default(), 1);
-        let mut buf = [0u8; 64];
-        for cmd in [
-            Command::SYNC0,
-            Command::SYNC1,
-            Command::SYNC2,
-            Command::Open(Some(1)),
-            Command::Enable(true),
-            Command::Head { heading_deg: 90 },
-        ] {
-            let n = cmd.emit(&mut buf).unwrap();
-            p.receive(Instant::ZERO, &buf[..n]);
-        }
+        let mut p = opened(&[Command::Enable(true), Command::Head { heading_deg: 90 }]);
         let mut at_rest_ms = None;
         for step in 0..600u64 {
             let now = Instant::from_millis(step * 10);

@@ -89,7 +89,7 @@ enum Cmd {
         #[arg(short = 'm', long)]
         map: Option<PathBuf>,
         /// MobileSim's -r MODEL[:NAME]: a robot (repeat; in command-line order, robot k
-        /// 1 m × k to the right of the home). Default: one p3dx-sh.
+        /// 1 m × k toward −y from the home). Default: one p3dx-sh.
         #[arg(short = 'r', long)]
         robot: Vec<host_sim::serve::RobotArg>,
         /// Introduce the robots as real robots (SYNC2 name robot<id>, serial HOSTSIM), not

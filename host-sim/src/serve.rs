@@ -245,6 +245,8 @@ pub struct ServeStats {
     pub max_queued_bytes: usize,
     /// The exit code a client asked for with SIM_EXIT, if one did.
     pub exit_code: Option<i32>,
+    /// SIM_MESSAGE texts from clients, by robot id, in order (also logged).
+    pub messages: Vec<(u8, String)>,
 }
 
 impl ServeStats {
@@ -327,6 +329,7 @@ pub fn run(
         radio_refused: [0; protocol::Error::KINDS],
         max_queued_bytes: 0,
         exit_code: None,
+        messages: Vec::new(),
     };
     for r in &mut sim.robots {
         r.pioneer.set_identity(opts.identity);
@@ -411,6 +414,7 @@ pub fn run(
         }
         for (id, text) in sim.messages.drain(..) {
             eprintln!("host-sim: robot {id}: {text}");
+            stats.messages.push((id, text));
         }
         if let Some(code) = sim.exit_code
             && exit_at.is_none()

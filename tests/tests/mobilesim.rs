@@ -93,6 +93,8 @@ struct ScanPacket {
     total: usize,
     first: usize,
     ranges_mm: Vec<u16>,
+    /// 0x61's flag: moved by SIM_SET_POSE since the last scan.
+    moved: bool,
 }
 
 struct Client {
@@ -232,6 +234,7 @@ impl Client {
                         total: usize::from(u16_at(d, 0)),
                         first: usize::from(u16_at(d, 2)),
                         ranges_mm,
+                        moved: id == 0x61 && d.get(6 + 5 * k).is_some_and(|f| f & 1 != 0),
                     };
                     if let Some(last) = out.last_mut() {
                         last.1.push(scan);
@@ -489,9 +492,24 @@ fn the_robot_identity_is_not_a_simulator() {
     drop(c);
 }
 
+/// A robot whose scenario entry says `laser = false` has none: the laser commands bring
+/// no scan.
+#[test]
+fn a_robot_without_a_laser_sends_no_scans() {
+    let bare = ROOM.replace("goal = [1.0, 1.0]", "goal = [1.0, 1.0]\nlaser = false");
+    let server = serve_in_thread(sim_of(&bare), Identity::Simulator, vec![1], 4.0);
+    let mut c = Client::connect(server.ports[0]);
+    c.handshake();
+    c.laser_on(-90, 90, 100);
+    let cycles = c.cycles(Duration::from_millis(800));
+    assert!(cycles.len() >= 5);
+    assert!(cycles.iter().all(|(_, scans, _)| scans.is_empty()));
+}
+
 /// SIM_SET_POSE puts the robot at (1000, −500, 90°): SIMSTAT (asked once, then before every
-/// SIP) gives that true pose, the laser's "moved" flag is set once, and the odometry in
-/// the SIPs does not jump; SIM_RESET puts it back at its start with odometry 0.
+/// SIP) gives that true pose, the scan after the next SIP is cast from there and carries the
+/// "moved" flag (once), and the odometry in the SIPs does not jump (as MobileSim: ARIA's
+/// pose is odometry); SIM_RESET puts it back at its start with odometry 0.
 #[test]
 fn sim_set_pose_moves_the_robot_and_simstat_tells_where() {
     let server = serve_in_thread(sim_of(ROOM), Identity::Simulator, vec![1], 6.0);
@@ -525,9 +543,29 @@ fn sim_set_pose_moves_the_robot_and_simstat_tells_where() {
         ],
         "the worked example"
     );
+    c.laser_on(-90, 90, 100);
+    c.cycles(Duration::from_millis(300));
     c.send(&set_pose);
     c.send(&int_cmd(237, 2));
     let after = c.cycles(Duration::from_millis(600));
+    // The laser sees the world from the new pose at once, and says it was moved, once.
+    let moved: Vec<bool> = after
+        .iter()
+        .filter_map(|(_, p, _)| p.first().map(|q| q.moved))
+        .collect();
+    assert_eq!(moved.iter().filter(|&&m| m).count(), 1, "{moved:?}");
+    let want = expected_scan([1.0, -0.5, 90.0], &ROOM_WALLS, -90.0, 1.0, 181);
+    let first_full = after
+        .iter()
+        .position(|(_, p, _)| p.first().is_some_and(|q| q.moved))
+        .unwrap();
+    let scan = assemble(&after[first_full].1).expect("a complete scan");
+    for (i, (&got, &want)) in scan.iter().zip(&want).enumerate() {
+        assert!(
+            (f64::from(got) - want).abs() <= 1.0,
+            "reading {i}: {got} vs {want:.1}"
+        );
+    }
     let with_stat: Vec<_> = after.iter().filter(|(_, _, st)| !st.is_empty()).collect();
     assert!(with_stat.len() + 1 >= after.len() && with_stat.len() >= 3);
     for (sip, _, stats) in &with_stat {
@@ -671,16 +709,26 @@ goal = [20.0, 0.0]
     drop(c);
 }
 
-/// SIM_EXIT 3 ends the server about 1.5 s later with exit code 3.
+/// SIM_MESSAGE "hi" is logged; SIM_EXIT 3 ends the server about 1.5 s later with exit
+/// code 3.
 #[test]
-fn sim_exit_ends_the_server_with_its_code() {
+fn sim_message_is_logged_and_sim_exit_ends_the_server_with_its_code() {
     let server = serve_in_thread(sim_of(ROOM), Identity::Simulator, vec![1], 30.0);
     let mut c = Client::connect(server.ports[0]);
     c.handshake();
+    let hi = packet(238, &[0x2B, 2, b'h', b'i', 0]);
+    assert_eq!(
+        hi,
+        [
+            0xFA, 0xFB, 0x08, 0xEE, 0x2B, 0x02, 0x68, 0x69, 0x00, 0x59, 0x93
+        ]
+    );
+    c.send(&hi);
     let t0 = Instant::now();
     c.send(&int_cmd(239, 3));
     let stats = server.join();
     let took = t0.elapsed();
+    assert_eq!(stats.messages, [(1, "hi".to_string())]);
     assert_eq!(stats.exit_code, Some(3));
     assert!(
         took > Duration::from_millis(1400) && took < Duration::from_secs(4),
