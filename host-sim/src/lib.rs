@@ -2,7 +2,6 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
-pub mod air;
 pub mod arcos;
 pub mod aria;
 pub mod bench;
@@ -11,6 +10,7 @@ pub mod load;
 pub mod map;
 pub mod mobilesim;
 pub mod orca;
+pub mod radio;
 pub mod report;
 pub mod scenario;
 pub mod serve;

@@ -12,11 +12,11 @@
 //! to mission and goals).
 
 mod brains;
+mod broadcast;
 mod mission;
 mod mobilesim;
 mod neighbours;
 mod physics;
-mod radio;
 mod serial;
 mod sonar;
 mod traces;
@@ -154,7 +154,7 @@ pub struct Sim {
     obstacle_grid: StaticGrid,
     rng: ChaCha8Rng,
     /// Frames in flight, delivered in (time, send order).
-    air: crate::air::Air,
+    air: crate::radio::Air,
     /// Simulated time, ms.
     pub now_ms: u64,
     /// Contacts begun, robot–robot and robot–obstacle, summed over the robots (each lasts
@@ -363,7 +363,7 @@ impl Sim {
             obstacles,
             obstacle_grid,
             rng,
-            air: crate::air::Air::new(STEP_MS),
+            air: crate::radio::Air::new(STEP_MS),
             now_ms: 0,
             collisions: 0,
             min_robot_clearance_m: f64::INFINITY,
@@ -579,7 +579,7 @@ impl Sim {
 
 #[cfg(test)]
 mod test {
-    use super::radio::{ceil_u64, fixed_jitter_steps};
+    use super::broadcast::{ceil_u64, fixed_jitter_steps};
     use super::*;
 
     /// The kept sectors are always those worked out afresh, whatever the order of discs
