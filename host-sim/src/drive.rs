@@ -10,16 +10,16 @@ use std::net::{TcpStream, ToSocketAddrs, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::time::{Duration as WallDuration, Instant as WallInstant};
 
-use firmware::math::Fx;
-use firmware::node::{Mode, Node, NodeConfig, WorldPose};
+use firmware::math::{Fx, Real};
+use firmware::node::{Node, NodeConfig};
 use firmware::time::Instant;
-use protocol::{Key, Phase, PointMm};
+use protocol::{Key, Phase};
 use serde::Serialize;
 
 use crate::aria::hex;
 use crate::report::RobotReport;
-use crate::scenario::Scenario;
-use crate::sim::{SIM_KEY, mission};
+use crate::scenario::{Algorithm, Scenario};
+use crate::sim::{SIM_KEY, node_configs};
 
 /// Where the Pioneer is.
 #[derive(Debug, Clone)]
@@ -231,44 +231,25 @@ fn refused_by_cause(s: &firmware::node::NodeStats) -> BTreeMap<&'static str, u32
     by
 }
 
-/// Build the Node for robot `id` of a scenario (with the simulation key; `drive` sets
-/// the key it was given).
+/// The configuration of robot `id` of a scenario: the simulation's ([`node_configs`]),
+/// with the scenario's model as the fallback until SYNC2 names the real one, and a boot
+/// epoch that grows across runs (the simulation key; `drive` sets the key it was given).
 pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
-    let r = s
+    if s.controller.algorithm == Algorithm::Orca {
+        return Err(format!(
+            "{}: the orca controller is a host-sim baseline on true states, not firmware: \
+             drive takes paper or nav",
+            s.name
+        ));
+    }
+    let (r, cfg) = s
         .robots
         .iter()
-        .find(|r| r.id == id)
+        .zip(node_configs(s))
+        .find(|(r, _)| r.id == id)
         .ok_or(format!("no robot {id} in {}", s.name))?;
-    let model = r.model.model();
-    let mut cfg = NodeConfig::new(
-        id,
-        WorldPose {
-            x_mm: (r.start[0] * 1000.0).round() as i32,
-            y_mm: (r.start[1] * 1000.0).round() as i32,
-            th_mrad: (r.start[2].to_radians() * 1000.0).round() as i32,
-        },
-        SIM_KEY,
-    );
-    cfg.link.fallback_model = model;
-    cfg.mission = mission(s);
-    cfg.goal = r.goal.map(|g| PointMm {
-        x_mm: (g[0] * 1000.0).round() as i32,
-        y_mm: (g[1] * 1000.0).round() as i32,
-    });
-    cfg.mode = if s
-        .formation
-        .as_ref()
-        .is_some_and(|f| f.mode == crate::scenario::FormationMode::Hand)
-    {
-        Mode::Hand
-    } else {
-        Mode::Goal
-    };
-    let c = &s.controller;
-    cfg.vel_max_mm_s = (c.vel_max_m_s * 1000.0) as u16;
-    cfg.rot_vel_max_mrad_s = (c.rot_vel_max_rad_s * 1000.0) as u16;
-    cfg.k_v_milli = (c.k_v * 1000.0) as u16;
-    cfg.k_w_milli = (c.k_w * 1000.0) as u16;
+    let mut cfg = cfg;
+    cfg.link.fallback_model = r.model.model();
     // The epoch must grow across runs so peers do not take us for a replay.
     cfg.epoch = (std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -278,14 +259,27 @@ pub fn node_config(s: &Scenario, id: u8) -> Result<NodeConfig, String> {
 }
 
 /// Drive until arrived (and held for a second), the time is up, or `stop` says so.
-pub fn drive(opts: &DriveOptions, mut stop: impl FnMut() -> bool) -> Result<DriveReport, String> {
+pub fn drive(opts: &DriveOptions, stop: impl FnMut() -> bool) -> Result<DriveReport, String> {
     let mut cfg = node_config(&opts.scenario, opts.id)?;
     cfg.key = opts.key.clone();
     if let Endpoint::Serial(_, baud) = &opts.endpoint {
         // Switch to 38400 after CONFIG, as ARIA does with a P3 (SwitchToBaudRate).
         cfg.link.baud = BAUDS.iter().position(|b| b == baud).map(|c| (c as u8, 2));
     }
-    let mut node = Node::<Fx>::new(cfg);
+    // The arithmetic the scenario asks for: the M0's Q16.16, or f32.
+    if opts.scenario.controller.fixed_point {
+        drive_node(Node::<Fx>::new(cfg), opts, stop)
+    } else {
+        drive_node(Node::<f32>::new(cfg), opts, stop)
+    }
+}
+
+/// [`drive`] with its Node built.
+fn drive_node<R: Real>(
+    mut node: Node<R>,
+    opts: &DriveOptions,
+    mut stop: impl FnMut() -> bool,
+) -> Result<DriveReport, String> {
     let mut port = Port::open(&opts.endpoint)?;
     let udp = match &opts.udp_listen {
         Some(a) => {
@@ -493,4 +487,32 @@ pub fn trace_csv(r: &DriveReport) -> String {
         s.push_str(&format!("{t:.2},{x:.4},{y:.4},{th:.4},{p:?}\n"));
     }
     s
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    /// `drive` configures a robot as the simulation does (the controller, every gain), with
+    /// the scenario's model until SYNC2; it refuses the `orca` baseline, which is no
+    /// firmware.
+    #[test]
+    fn drive_configures_a_robot_as_the_simulation_does() {
+        let mut s = Scenario::load("case3").unwrap();
+        s.controller.algorithm = Algorithm::Nav;
+        s.controller.k_hand = 0.3;
+        let cfg = node_config(&s, 3).unwrap();
+        let sim = node_configs(&s).remove(2);
+        assert_eq!(cfg.controller, firmware::node::Controller::Nav);
+        assert_eq!(cfg.k_hand_milli, 300);
+        assert_eq!(
+            (cfg.id, cfg.start, cfg.goal, cfg.mission, cfg.k_v_milli),
+            (sim.id, sim.start, sim.goal, sim.mission, sim.k_v_milli)
+        );
+        assert_eq!(cfg.link.fallback_model.subtype, s.robots[2].model.name());
+        s.controller.algorithm = Algorithm::Orca;
+        assert!(node_config(&s, 3).unwrap_err().contains("not firmware"));
+        s.controller.algorithm = Algorithm::Paper;
+        assert!(node_config(&s, 9).unwrap_err().contains("no robot 9"));
+    }
 }

@@ -92,3 +92,49 @@ pub fn mission(s: &Scenario) -> Option<Mission> {
     }
     Some(m)
 }
+
+/// The firmware configuration of each robot of a scenario, in scenario order: its id and
+/// start, the mission or its own goal, the mode, the controller and its gains, with the
+/// simulation key. The fallback model stays the configuration's default: a Node learns its
+/// model from SYNC2, as on a real robot. `run`, `serve` and `drive` all start from this
+/// (`drive` then sets its key, epoch and baud).
+pub fn node_configs(s: &Scenario) -> Vec<NodeConfig> {
+    let mission = mission(s);
+    let hand_mode = s
+        .formation
+        .as_ref()
+        .is_some_and(|f| f.mode == FormationMode::Hand);
+    let c = &s.controller;
+    let mm = |m: f64| (m * 1000.0).round() as i32;
+    s.robots
+        .iter()
+        .map(|r| {
+            let mut cfg = NodeConfig::new(
+                r.id,
+                WorldPose {
+                    x_mm: mm(r.start[0]),
+                    y_mm: mm(r.start[1]),
+                    th_mrad: mm(deg(r.start[2])),
+                },
+                SIM_KEY,
+            );
+            cfg.mission = mission;
+            cfg.goal = r.goal.map(|g| PointMm {
+                x_mm: mm(g[0]),
+                y_mm: mm(g[1]),
+            });
+            cfg.mode = if hand_mode { Mode::Hand } else { Mode::Goal };
+            cfg.controller = match c.algorithm {
+                Algorithm::Paper => Controller::Paper,
+                // (An `orca` run has no Nodes; `drive` refuses it.)
+                Algorithm::Nav | Algorithm::Orca => Controller::Nav,
+            };
+            cfg.vel_max_mm_s = (c.vel_max_m_s * 1000.0) as u16;
+            cfg.rot_vel_max_mrad_s = (c.rot_vel_max_rad_s * 1000.0) as u16;
+            cfg.k_v_milli = (c.k_v * 1000.0) as u16;
+            cfg.k_w_milli = (c.k_w * 1000.0) as u16;
+            cfg.k_hand_milli = (c.k_hand * 1000.0) as u16;
+            cfg
+        })
+        .collect()
+}

@@ -23,7 +23,7 @@ mod traces;
 
 use self::{brains::*, neighbours::*, physics::*, sonar::*};
 pub use brains::{Brain, Brains, NavSummary, RecordedInput};
-pub use mission::{central_goals, mission};
+pub use mission::{central_goals, mission, node_configs};
 pub use traces::{Sample, Traces};
 
 use firmware::math::{Fx, Real};
@@ -234,11 +234,6 @@ impl Sim {
     /// Build a simulation of `scenario` with `seed`.
     pub fn new(scenario: Scenario, seed: u64) -> Result<Sim, String> {
         let goals = central_goals(&scenario)?;
-        let mission = mission(&scenario);
-        let hand_mode = scenario
-            .formation
-            .as_ref()
-            .is_some_and(|f| f.mode == FormationMode::Hand);
         let mut rng: ChaCha8Rng = rand::SeedableRng::seed_from_u64(seed);
         let c = &scenario.controller;
         let mut robots = Vec::new();
@@ -273,35 +268,14 @@ impl Sim {
             sonar_discs.push((model, t.clone()));
             t
         };
-        for (i, r) in scenario.robots.iter().enumerate() {
+        for ((i, r), cfg) in scenario
+            .robots
+            .iter()
+            .enumerate()
+            .zip(node_configs(&scenario))
+        {
             let model = r.model.model();
             let start = (r.start[0], r.start[1], deg(r.start[2]));
-            let mut cfg = NodeConfig::new(
-                r.id,
-                WorldPose {
-                    x_mm: (start.0 * 1000.0).round() as i32,
-                    y_mm: (start.1 * 1000.0).round() as i32,
-                    th_mrad: (start.2 * 1000.0).round() as i32,
-                },
-                SIM_KEY,
-            );
-            // (The fallback model stays the configuration's default: the node learns the
-            // simulated model from SYNC2, as on a real robot.)
-            cfg.mission = mission;
-            cfg.goal = r.goal.map(|g| PointMm {
-                x_mm: (g[0] * 1000.0).round() as i32,
-                y_mm: (g[1] * 1000.0).round() as i32,
-            });
-            cfg.mode = if hand_mode { Mode::Hand } else { Mode::Goal };
-            cfg.controller = match c.algorithm {
-                Algorithm::Paper => Controller::Paper,
-                Algorithm::Nav | Algorithm::Orca => Controller::Nav,
-            };
-            cfg.vel_max_mm_s = (c.vel_max_m_s * 1000.0) as u16;
-            cfg.rot_vel_max_mrad_s = (c.rot_vel_max_rad_s * 1000.0) as u16;
-            cfg.k_v_milli = (c.k_v * 1000.0) as u16;
-            cfg.k_w_milli = (c.k_w * 1000.0) as u16;
-            cfg.k_hand_milli = (c.k_hand * 1000.0) as u16;
             let hand_m = scenario
                 .formation
                 .as_ref()
