@@ -19,3 +19,9 @@ pub mod odometry;
 pub mod time;
 pub mod traffic;
 pub mod wire;
+
+// What a board needs, at the crate root (the modules stay public for everything else).
+pub use math::{Fx, Real};
+pub use model::{Kind, RobotModel};
+pub use node::{Controller, Fault, Mode, Node, NodeConfig, WorldPose};
+pub use time::{Duration, Instant};

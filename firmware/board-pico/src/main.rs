@@ -18,9 +18,7 @@
 mod bootlog;
 
 use embedded_hal::digital::OutputPin;
-use firmware::math::Fx;
-use firmware::node::{Node, NodeConfig, WorldPose};
-use firmware::time::Instant;
+use firmware::{Fx, Instant, Node, NodeConfig, WorldPose};
 use fugit::RateExtU32;
 use protocol::{
     Feed, Key, MAX_FRAME_LEN, MAX_STREAM_FRAME_LEN, Phase, PointMm, StreamDecoder, encode_stream,

@@ -19,8 +19,7 @@ use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{entry, exception};
 use cortex_m_semihosting::debug;
 use firmware::link::Event;
-use firmware::node::{Node, NodeConfig, WorldPose};
-use firmware::time::Instant;
+use firmware::{Instant, Node, NodeConfig, WorldPose};
 use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
 use protocol::{Gains, MAX_ROBOTS, Mission, Phase, PointMm, TEST_KEY};
 
