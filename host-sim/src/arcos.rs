@@ -680,7 +680,10 @@ impl SimPioneer {
             let v = match self.translate {
                 Translate::Vel(v) => v,
                 Translate::Move { remaining_m } => {
-                    let s = (2.0 * self.working.decel * remaining_m.abs()).sqrt();
+                    // As HEAD: the fastest that can still stop on the target, one step of
+                    // ramp included.
+                    let (a, dt) = (self.working.decel, dt_s);
+                    let s = ((a * dt).powi(2) + 2.0 * a * remaining_m.abs()).sqrt() - a * dt;
                     s.min(self.working.vel_max) * remaining_m.signum()
                 }
             };
@@ -1055,6 +1058,29 @@ mod test {
         let err_deg = (p.odo.2 - std::f64::consts::FRAC_PI_2).to_degrees();
         assert!(err_deg.abs() < 0.05, "{err_deg}° off");
         assert!(at_rest_ms.is_some_and(|t| t < 3000), "{at_rest_ms:?}");
+    }
+
+    /// MOVE 1000 from rest: the robot gets there and stops, within the 2 mm the command
+    /// ends at, without driving past and back.
+    #[test]
+    fn move_ends_at_rest_on_its_target() {
+        let mut p = opened(&[Command::Enable(true), Command::Move { dist_mm: 1000 }]);
+        let mut farthest_mm: f64 = 0.0;
+        let mut buf = [0u8; 16];
+        for step in 0..1000u64 {
+            let now = Instant::from_millis(step * 10);
+            if step % 50 == 0 {
+                // A PULSE every 500 ms, as ARIA keeps the watchdog fed.
+                let n = Command::Pulse.emit(&mut buf).unwrap();
+                p.receive(now, &buf[..n]);
+            }
+            let (v, w) = p.step(now, 0.01);
+            p.integrate_odometry(v, w, 0.01);
+            farthest_mm = farthest_mm.max(p.odo.0);
+        }
+        assert!((p.odo.0 - 1000.0).abs() <= 2.0, "{} mm", p.odo.0);
+        assert!(farthest_mm <= 1002.0, "went to {farthest_mm} mm");
+        assert_eq!(p.velocity(), (0.0, 0.0));
     }
 
     #[test]
