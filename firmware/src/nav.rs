@@ -70,9 +70,13 @@
 //! [`NavConfig::stuck_ms`], the robot follows the boundary with the obstacle on its left
 //! (the same hand the keep-right rule uses): it steers for the leftmost open heading.
 //! It leaves once it is [`NavConfig::progress_m`] nearer the goal than where it began
-//! following and the goal's heading is open (Bug2's leave rule, tangent-bug's test),
-//! or after [`NavConfig::follow_ms`] (then it starts afresh, and the progress clock
-//! with it).
+//! following and the goal's heading is open or behind it (Bug2's leave rule,
+//! tangent-bug's test; going round a small obstacle with it on the left, the point
+//! nearest the goal is passed with the goal behind on the right), once it is
+//! [`NavConfig::astray_m`] farther from the goal than where it began (a cul-de-sac's
+//! way out climbs its depth; a boundary that leads farther is a room's or a crowd's,
+//! which leads round the room), or after [`NavConfig::follow_ms`]; then it starts
+//! afresh, and the progress clock with it.
 //!
 //! Everything is [`Real`] arithmetic: the same code runs in f32 and Q16.16 fixed point,
 //! with one `atan2` and one `sin`/`cos` pair per tick and no division in the loops.
@@ -167,6 +171,9 @@ pub struct NavConfig<R> {
     /// Meeting head on: the only robot heard within this, m, ahead within 60° and facing
     /// us within 60°.
     pub give_way_m: R,
+    /// Following a boundary that leads this much farther from the goal than where it
+    /// began, m: give up (the progress clock starts afresh).
+    pub astray_m: R,
 }
 
 impl<R: Real> NavConfig<R> {
@@ -194,6 +201,7 @@ impl<R: Real> NavConfig<R> {
             back_ms: 1500,
             id: 0,
             give_way_m: R::from_milli(2500),
+            astray_m: R::from_milli(1500),
         }
     }
 }
@@ -738,11 +746,18 @@ impl<R: Real> Navigator<R> {
         let nearest_goal = self.nearest(steer);
         // The goal is behind (beyond 100°): turn toward it first.
         let goal_behind = steer.abs() > R::from_milli(1745);
-        let goal_open = bearing.abs() <= R::PI / R::from_int(2)
-            && free.get(self.nearest(bearing)).is_some_and(|&f| f >= need);
+        // (A goal behind is not searched: leaving, the robot turns toward it and looks.
+        // Held to a goal ahead, a robot going round a small obstacle, which passes the
+        // point nearest the goal with the goal behind on its right, circles for ever.)
+        let goal_open = bearing.abs() > R::PI / R::from_int(2)
+            || free.get(self.nearest(bearing)).is_some_and(|&f| f >= need);
         if let Some(f) = self.follow {
             let done = dist < f.start_dist_m - self.cfg.progress_m && goal_open;
-            if done || since(now, f.since_ms) > self.cfg.follow_ms {
+            // Led this much farther from the goal than where following began, the
+            // boundary is not a cul-de-sac's (whose depth the way out climbs) but a
+            // room's or a crowd's, which leads round the room: give up.
+            let astray = dist > f.start_dist_m + self.cfg.astray_m;
+            if done || astray || since(now, f.since_ms) > self.cfg.follow_ms {
                 self.follow = None;
                 self.best_dist_m = Some(dist);
                 self.best_at_ms = now;
