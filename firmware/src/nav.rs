@@ -10,8 +10,10 @@
 //! an echo within 8 cm of a kept point refreshes it instead. A point is forgotten after
 //! [`NavConfig::memory_ms`], or as soon as a new reading of a disc looks through it (the
 //! beam came back from farther away: whatever was there has moved; within a metre only
-//! the middle half of the cone counts, unless the point is a robot's), unless the beam
-//! meets the point's surface (the line to its nearest point within 0.4 m) within 30°:
+//! the middle half of the cone counts, and within a quarter metre of the disc, where its
+//! few rays pass either side of a door jamb's end, none does, unless the point is a
+//! robot's), unless the beam meets the point's surface (the line to its nearest point
+//! within 0.4 m) within 30°:
 //! sonar glances off such a surface, so a miss there says nothing, and a wall beside the
 //! robot would be erased just before it reaches the wall's end. So what is beside or
 //! behind the robot stays known after it leaves every cone, and a robot that has driven
@@ -112,6 +114,9 @@ const ROBOT_POINT_MM: i32 = 500;
 /// jamb's end glancing the beam away) says little: clearing such a point lets the robot
 /// cut the corner it came from.
 const CLEAR_NEAR_MM: i32 = 1000;
+/// A memory point nearer a disc than this along its beam, mm, is not cleared by the
+/// beam looking through (unless it may be a robot's).
+const KEEP_NEAR_MM: i32 = 250;
 /// tan 7.5°, × 1000: the middle half of a 30° beam, for [`CLEAR_NEAR_MM`].
 const CORE_CONE_MILLI: i32 = 132;
 /// The most speed, mm/s, while two neighbouring discs looking ahead have no reading.
@@ -641,6 +646,11 @@ impl<R: Real> Navigator<R> {
                 if !robot && along <= clear_near && lat >= along * core_cone {
                     continue;
                 }
+                // Against the transducer a miss says nothing: its few rays pass either
+                // side of a door jamb's end a decimetre away.
+                if !robot && along <= R::from_milli(KEEP_NEAR_MM) {
+                    continue;
+                }
                 if !robot && grazing(&pts, a, qx, qy) {
                     continue;
                 }
@@ -1082,6 +1092,27 @@ mod test {
         let _ = n.step(&at_origin(range_m, fresh, 0.0), &[]);
         let live: [bool; 3] = core::array::from_fn(|k| n.memory[k].live);
         assert_eq!(live, [true, false, false]);
+    }
+
+    /// A point against a disc (a door jamb's end a decimetre from the transducer, which
+    /// its rays pass either side of) survives that disc reading far; one farther out
+    /// on the same axis does not.
+    #[test]
+    fn a_point_against_the_transducer_survives_a_look_through() {
+        let mut n = navigator();
+        let points = [on_beam(&n, 2, 0.15, 0.0), on_beam(&n, 2, 0.6, 0.0)];
+        for (k, &(x, y)) in points.iter().enumerate() {
+            n.memory[k] = MemPoint {
+                x_m: x,
+                y_m: y,
+                seen_ms: 0,
+                live: true,
+            };
+        }
+        let mut range_m = [None; 16];
+        range_m[2] = Some(4.0);
+        let _ = n.step(&at_origin(range_m, 1 << 2, 0.0), &[]);
+        assert!(n.memory[0].live && !n.memory[1].live);
     }
 
     /// Two neighbouring discs ahead with no reading (their SIPs lost): the robot creeps
