@@ -1061,6 +1061,29 @@ mod test {
         )
     }
 
+    /// Put these points (world frame) in the first slots of the memory, seen at 0 ms.
+    fn hold(n: &mut Navigator<f32>, points: &[(f32, f32)]) {
+        for (m, &(x, y)) in n.memory.iter_mut().zip(points) {
+            *m = MemPoint {
+                x_m: x,
+                y_m: y,
+                seen_ms: 0,
+                live: true,
+            };
+        }
+    }
+
+    /// A tick (as [`at_origin`], standing) in which only these discs read, 4 m each.
+    fn far_on(discs: &[usize]) -> NavInput<f32> {
+        let mut range_m = [None; 16];
+        let mut fresh = 0u16;
+        for &i in discs {
+            range_m[i] = Some(4.0);
+            fresh |= 1 << i;
+        }
+        at_origin(range_m, fresh, 0.0)
+    }
+
     /// Up close only the middle of a beam clears what the memory holds; farther out the
     /// whole cone does. (A jamb's end at the edge of a cone, which the beam glanced off,
     /// stays; a point on the axis of a beam that came back from farther away goes.)
@@ -1075,21 +1098,8 @@ mod test {
             (5, on_beam(&n, 5, 0.6, 0.0)),        // near, on the axis: cleared
             (6, on_beam(&n, 6, 1.6, 1.6 * edge)), // far, cone edge: cleared
         ];
-        for (k, &(_, (x, y))) in points.iter().enumerate() {
-            n.memory[k] = MemPoint {
-                x_m: x,
-                y_m: y,
-                seen_ms: 0,
-                live: true,
-            };
-        }
-        let mut range_m = [None; 16];
-        let mut fresh = 0u16;
-        for &(i, _) in &points {
-            range_m[i] = Some(4.0);
-            fresh |= 1 << i;
-        }
-        let _ = n.step(&at_origin(range_m, fresh, 0.0), &[]);
+        hold(&mut n, &points.map(|(_, p)| p));
+        let _ = n.step(&far_on(&points.map(|(i, _)| i)), &[]);
         let live: [bool; 3] = core::array::from_fn(|k| n.memory[k].live);
         assert_eq!(live, [true, false, false]);
     }
@@ -1101,17 +1111,8 @@ mod test {
     fn a_point_against_the_transducer_survives_a_look_through() {
         let mut n = navigator();
         let points = [on_beam(&n, 2, 0.15, 0.0), on_beam(&n, 2, 0.6, 0.0)];
-        for (k, &(x, y)) in points.iter().enumerate() {
-            n.memory[k] = MemPoint {
-                x_m: x,
-                y_m: y,
-                seen_ms: 0,
-                live: true,
-            };
-        }
-        let mut range_m = [None; 16];
-        range_m[2] = Some(4.0);
-        let _ = n.step(&at_origin(range_m, 1 << 2, 0.0), &[]);
+        hold(&mut n, &points);
+        let _ = n.step(&far_on(&[2]), &[]);
         assert!(n.memory[0].live && !n.memory[1].live);
     }
 
