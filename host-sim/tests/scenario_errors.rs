@@ -306,3 +306,39 @@ fn gen_room_places_every_robot_or_says_it_cannot() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("fits 60 robots"), "{err}");
 }
+
+/// A bad `.map` world, whether a scenario names it or `serve -m` is given it: exit 2,
+/// naming the map file and its line and saying what was expected.
+#[test]
+fn a_bad_map_exits_2_naming_its_line() {
+    let map = dir().join("bad.map");
+    std::fs::write(&map, "2D-Map\nLineMinPos: 0 0\nLINES\n0 0 1000\nDATA\n").unwrap();
+    let scenario = dir().join("with-bad-map.toml");
+    std::fs::write(
+        &scenario,
+        GOOD.replacen(
+            "time_limit_s = 60",
+            "time_limit_s = 60\nmap = \"bad.map\"",
+            1,
+        ),
+    )
+    .unwrap();
+    let out = dir().join("with-bad-map-out");
+    let place = format!("{}:4", map.display());
+    let says = "a LINES entry has 3 numbers, expected 4";
+    for args in [
+        vec![
+            "run",
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        vec!["serve", "-m", map.to_str().unwrap(), "--duration", "1"],
+    ] {
+        let (code, err) = run(&args);
+        assert!(
+            code == Some(2) && err.contains(&place) && err.contains(says),
+            "{args:?}: exit {code:?}, wanted 2 with {place:?} and {says:?}; said: {err}"
+        );
+    }
+}
