@@ -25,7 +25,7 @@ pub struct Map {
 pub struct MapError {
     /// The file.
     pub file: String,
-    /// The line, from 1.
+    /// The line, from 1; 0 when the file could not be read at all.
     pub line: usize,
     /// What is wrong and what was expected.
     pub message: String,
@@ -33,7 +33,11 @@ pub struct MapError {
 
 impl fmt::Display for MapError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}:{}: {}", self.file, self.line, self.message)
+        if self.line == 0 {
+            write!(f, "{}: {}", self.file, self.message)
+        } else {
+            write!(f, "{}:{}: {}", self.file, self.line, self.message)
+        }
     }
 }
 
@@ -70,7 +74,7 @@ impl Map {
         let file = path.display().to_string();
         let cannot = |e: std::io::Error| MapError {
             file: file.clone(),
-            line: 1,
+            line: 0,
             message: format!("cannot read the map: {e}"),
         };
         // (Read through a limit: a path to a device or a huge file is refused, not read
@@ -82,7 +86,7 @@ impl Map {
         if text.len() as u64 > MAX_BYTES {
             return Err(MapError {
                 file,
-                line: 1,
+                line: 0,
                 message: format!("larger than {} MB: not a map", MAX_BYTES >> 20),
             });
         }

@@ -342,3 +342,30 @@ fn a_bad_map_exits_2_naming_its_line() {
         );
     }
 }
+
+/// A map that cannot be read: exit 2, said at the scenario's `map` line.
+#[test]
+fn a_missing_map_is_reported_where_the_scenario_names_it() {
+    let scenario = dir().join("with-missing-map.toml");
+    std::fs::write(
+        &scenario,
+        GOOD.replacen(
+            "time_limit_s = 60",
+            "time_limit_s = 60\nmap = \"none.map\"",
+            1,
+        ),
+    )
+    .unwrap();
+    let out = dir().join("with-missing-map-out");
+    let (code, err) = run(&[
+        "run",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let place = format!("{}:3:1: map: ", scenario.display());
+    assert!(
+        code == Some(2) && err.contains(&place) && err.contains("cannot read the map"),
+        "exit {code:?}, wanted 2 with {place:?}; said: {err}"
+    );
+}
