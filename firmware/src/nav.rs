@@ -1116,6 +1116,26 @@ mod test {
         assert!(n.memory[0].live && !n.memory[1].live);
     }
 
+    /// Following a boundary ends once it has led `astray_m` farther from the goal than
+    /// where it began, not before.
+    #[test]
+    fn following_gives_up_once_led_astray() {
+        let following_at = |x_m: f32| {
+            let mut n = navigator();
+            // Following since 0 ms, begun 5 m from the goal (which is at x = 5 m).
+            n.follow = Some(Follow {
+                since_ms: 0,
+                start_dist_m: 5.0,
+            });
+            let mut input = at_origin([None; 16], 0, 0.0);
+            input.pose.x_m = x_m;
+            n.step(&input, &[]).following
+        };
+        let astray = NavConfig::<f32>::standard().astray_m;
+        assert!(following_at(-astray + 0.1));
+        assert!(!following_at(-astray - 0.1));
+    }
+
     /// Two neighbouring discs ahead with no reading (their SIPs lost): the robot creeps
     /// until they read again. One missing reading alone does not slow it.
     #[test]
