@@ -599,6 +599,7 @@ impl<R: Real> Navigator<R> {
         let cone = R::from_milli(268); // tan 15°: the 30° beam
         let core_cone = R::from_milli(CORE_CONE_MILLI);
         let clear_near = R::from_milli(CLEAR_NEAR_MM);
+        let keep_near = R::from_milli(KEEP_NEAR_MM);
         let same = R::from_milli(80);
         for i in 0..16 {
             if input.fresh & (1 << i) == 0 {
@@ -643,12 +644,12 @@ impl<R: Real> Navigator<R> {
                     continue;
                 }
                 let robot = near.iter().any(|n| near_robot(n, px, py));
-                if !robot && along <= clear_near && lat >= along * core_cone {
-                    continue;
-                }
-                // Against the transducer a miss says nothing: its few rays pass either
-                // side of a door jamb's end a decimetre away.
-                if !robot && along <= R::from_milli(KEEP_NEAR_MM) {
+                // Up close only the cone's middle clears, and against the transducer
+                // nothing does: its few rays pass either side of a door jamb's end a
+                // decimetre away.
+                let near_miss =
+                    along <= keep_near || (along <= clear_near && lat >= along * core_cone);
+                if !robot && near_miss {
                     continue;
                 }
                 if !robot && grazing(&pts, a, qx, qy) {
