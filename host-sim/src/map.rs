@@ -25,18 +25,17 @@ pub struct Map {
 pub struct MapError {
     /// The file.
     pub file: String,
-    /// The line, from 1; 0 when the file could not be read at all.
-    pub line: usize,
+    /// The line, from 1; `None` when the file could not be read at all.
+    pub line: Option<usize>,
     /// What is wrong and what was expected.
     pub message: String,
 }
 
 impl fmt::Display for MapError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.line == 0 {
-            write!(f, "{}: {}", self.file, self.message)
-        } else {
-            write!(f, "{}:{}: {}", self.file, self.line, self.message)
+        match self.line {
+            Some(line) => write!(f, "{}:{line}: {}", self.file, self.message),
+            None => write!(f, "{}: {}", self.file, self.message),
         }
     }
 }
@@ -74,7 +73,7 @@ impl Map {
         let file = path.display().to_string();
         let cannot = |e: std::io::Error| MapError {
             file: file.clone(),
-            line: 0,
+            line: None,
             message: format!("cannot read the map: {e}"),
         };
         // (Read through a limit: a path to a device or a huge file is refused, not read
@@ -86,7 +85,7 @@ impl Map {
         if text.len() as u64 > MAX_BYTES {
             return Err(MapError {
                 file,
-                line: 0,
+                line: None,
                 message: format!("larger than {} MB: not a map", MAX_BYTES >> 20),
             });
         }
@@ -97,7 +96,7 @@ impl Map {
     pub fn parse(text: &str, file: &str) -> Result<Map, MapError> {
         let err = |line: usize, message: String| MapError {
             file: file.to_string(),
-            line,
+            line: Some(line),
             message,
         };
         let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim()));

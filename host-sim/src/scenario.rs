@@ -478,21 +478,18 @@ impl Scenario {
                 .parent()
                 .filter(|_| file != "(inline)")
                 .unwrap_or(std::path::Path::new(""));
-            let map = crate::map::Map::load(&dir.join(m)).map_err(|e| {
-                if e.line == 0 {
-                    // Not readable at all: said where the scenario names it.
-                    ScenarioError {
-                        file: file.to_string(),
-                        at: offset_of(text, &[Seg::Key("map")]).map(|o| line_col(text, o)),
-                        message: format!("map: {}: {}", e.file, e.message),
-                    }
-                } else {
-                    ScenarioError {
-                        file: e.file.clone(),
-                        at: Some((e.line, 1)),
-                        message: e.message,
-                    }
-                }
+            let map = crate::map::Map::load(&dir.join(m)).map_err(|e| match e.line {
+                Some(line) => ScenarioError {
+                    file: e.file,
+                    at: Some((line, 1)),
+                    message: e.message,
+                },
+                // Not readable at all: said where the scenario names it.
+                None => ScenarioError {
+                    file: file.to_string(),
+                    at: offset_of(text, &[Seg::Key("map")]).map(|o| line_col(text, o)),
+                    message: format!("map: {}: {}", e.file, e.message),
+                },
             })?;
             s.map_obstacles = map_obstacles(&map, m);
         }

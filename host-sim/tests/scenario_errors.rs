@@ -307,23 +307,26 @@ fn gen_room_places_every_robot_or_says_it_cannot() {
     assert!(err.contains("fits 60 robots"), "{err}");
 }
 
+/// The good scenario with `map = "MAP"` (relative to it) as NAME.toml, and an output
+/// folder for its run.
+fn with_map(name: &str, map: &str) -> (PathBuf, PathBuf) {
+    let scenario = dir().join(format!("{name}.toml"));
+    let text = GOOD.replacen(
+        "time_limit_s = 60",
+        &format!("time_limit_s = 60\nmap = \"{map}\""),
+        1,
+    );
+    std::fs::write(&scenario, text).unwrap();
+    (scenario, dir().join(format!("{name}-out")))
+}
+
 /// A bad `.map` world, whether a scenario names it or `serve -m` is given it: exit 2,
 /// naming the map file and its line and saying what was expected.
 #[test]
 fn a_bad_map_exits_2_naming_its_line() {
     let map = dir().join("bad.map");
     std::fs::write(&map, "2D-Map\nLineMinPos: 0 0\nLINES\n0 0 1000\nDATA\n").unwrap();
-    let scenario = dir().join("with-bad-map.toml");
-    std::fs::write(
-        &scenario,
-        GOOD.replacen(
-            "time_limit_s = 60",
-            "time_limit_s = 60\nmap = \"bad.map\"",
-            1,
-        ),
-    )
-    .unwrap();
-    let out = dir().join("with-bad-map-out");
+    let (scenario, out) = with_map("with-bad-map", "bad.map");
     let place = format!("{}:4", map.display());
     let says = "a LINES entry has 3 numbers, expected 4";
     for args in [
@@ -346,17 +349,7 @@ fn a_bad_map_exits_2_naming_its_line() {
 /// A map that cannot be read: exit 2, said at the scenario's `map` line.
 #[test]
 fn a_missing_map_is_reported_where_the_scenario_names_it() {
-    let scenario = dir().join("with-missing-map.toml");
-    std::fs::write(
-        &scenario,
-        GOOD.replacen(
-            "time_limit_s = 60",
-            "time_limit_s = 60\nmap = \"none.map\"",
-            1,
-        ),
-    )
-    .unwrap();
-    let out = dir().join("with-missing-map-out");
+    let (scenario, out) = with_map("with-missing-map", "none.map");
     let (code, err) = run(&[
         "run",
         scenario.to_str().unwrap(),
