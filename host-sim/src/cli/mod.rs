@@ -68,7 +68,11 @@ enum Outcome {
 /// not succeed (a run that failed), 2 with the message for bad input or I/O errors.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.cmd.unwrap_or(Cmd::Run(run::Args::default())) {
+    // No command: the main job, `run` with its defaults (the paper's case 3 into out/).
+    let cmd = cli
+        .cmd
+        .unwrap_or_else(|| Cmd::Run(<run::Args as Parser>::parse_from(["run"])));
+    let result = match cmd {
         Cmd::Run(a) => run::main(a),
         Cmd::Bench(a) => bench::main(a),
         Cmd::Serve(a) => serve::main(a),

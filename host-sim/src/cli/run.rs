@@ -9,7 +9,8 @@ use host_sim::sim::Sim;
 
 use super::{Outcome, make_dir, write};
 
-#[derive(clap::Args)]
+/// (A parser of its own too: with no command, `host-sim` runs `run` as its defaults say.)
+#[derive(clap::Parser)]
 pub struct Args {
     /// Scenario name or path (default: case3).
     #[arg(default_value = "case3")]
@@ -30,20 +31,6 @@ pub struct Args {
     /// trails, the speed plots) to open in a browser.
     #[arg(long)]
     html: bool,
-}
-
-impl Default for Args {
-    /// `host-sim` with no command: the main job, the paper's case 3 into `out/`.
-    fn default() -> Self {
-        Args {
-            scenario: "case3".into(),
-            seed: None,
-            out: "out".into(),
-            report: None,
-            controller: None,
-            html: false,
-        }
-    }
 }
 
 pub fn main(a: Args) -> Result<Outcome, String> {
