@@ -292,9 +292,6 @@ impl Graph {
 /// and the loss, duplication and reordering tests give the same goals.
 pub const HISTORY: usize = 8;
 
-/// Rounds of the distributed agreement by default: 0 = as many as the graph needs
-/// ([`Graph::rounds_needed`]).
-pub const DEFAULT_ROUNDS: u32 = 0;
 /// The most rounds the automatic choice picks.
 pub const MAX_AUTO_ROUNDS: u32 = 2000;
 
@@ -362,7 +359,7 @@ impl Agreement {
         offsets: &[PointMm; MAX_ROBOTS],
         start: PointUm,
         eps_micro: u32,
-        rounds: u32,
+        rounds: Option<u32>,
         now: Instant,
     ) -> Result<Self, ConsensusError> {
         if me >= graph.len() {
@@ -377,15 +374,13 @@ impl Agreement {
             eps_micro
         };
         graph.check_step(eps_micro)?;
-        // 0 rounds: as many as this graph needs to settle to 10⁻⁸ of the spread (below
-        // 1 µm for robots spread over 20 m), plus two.
-        let rounds = if rounds == 0 {
+        // By default as many rounds as this graph needs to settle to 10⁻⁸ of the spread
+        // (below 1 µm for robots spread over 20 m), plus two.
+        let rounds = rounds.unwrap_or_else(|| {
             graph
                 .rounds_needed(eps_micro, 1e-8, MAX_AUTO_ROUNDS)
                 .saturating_add(2)
-        } else {
-            rounds
-        };
+        });
         let mut offsets_um = [PointUm::default(); MAX_ROBOTS];
         for (o, p) in offsets_um.iter_mut().zip(offsets) {
             *o = um(*p);
@@ -414,7 +409,7 @@ impl Agreement {
         m: &Mission,
         my_id: u8,
         start: PointUm,
-        rounds: u32,
+        rounds: Option<u32>,
         now: Instant,
     ) -> Result<Self, ConsensusError> {
         let me = m.slot_of(my_id).ok_or(ConsensusError::BadGraph)?;
@@ -728,7 +723,7 @@ mod test {
                     x_um: (START[i][0] * 1e6) as i32,
                     y_um: (START[i][1] * 1e6) as i32,
                 };
-                Agreement::new(g, i, 1, &offsets, s, 0, DEFAULT_ROUNDS, now0).unwrap()
+                Agreement::new(g, i, 1, &offsets, s, 0, None, now0).unwrap()
             })
             .collect();
         let mut rng = seed;

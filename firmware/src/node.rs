@@ -21,7 +21,7 @@ use protocol::{
 };
 
 use crate::avoid::{AvoidConfig, AvoidInput, AvoidOutput, Avoider};
-use crate::consensus::{Agreement, ConsensusError, DEFAULT_ROUNDS, Graph};
+use crate::consensus::{Agreement, ConsensusError, Graph};
 use crate::control::{
     Arrival, Gains, Limits, Point, Pose, RateLimiter, Twist, hand_input_transform, hand_point,
     saturate_hand,
@@ -85,8 +85,9 @@ pub struct NodeConfig {
     pub epoch: u16,
     /// The ARIA link's timing.
     pub link: LinkConfig,
-    /// Rounds of the distributed agreement.
-    pub rounds: u32,
+    /// Rounds of the distributed agreement; `None`: as many as the mission's graph needs
+    /// ([`crate::consensus::Graph::rounds_needed`]).
+    pub rounds: Option<u32>,
     /// Operating speed limit, mm/s (also capped by the robot's own).
     pub vel_max_mm_s: u16,
     /// Operating turn-rate limit, mrad/s.
@@ -97,8 +98,11 @@ pub struct NodeConfig {
     pub k_w_milli: u16,
     /// Hand-mode consensus gain × 1000 (u = −k Σ a_ij (h_i − h_j − Δ_ij)).
     pub k_hand_milli: u16,
-    /// Arrival tolerance, mm, and the distance that cancels arrival.
-    pub arrive_mm: (u16, u16),
+    /// Within this of its goal, mm, the robot has arrived ...
+    pub arrive_within_mm: u16,
+    /// ... and it stays arrived until pushed farther than this, mm (hysteresis: the stop
+    /// itself must not undo the arrival).
+    pub arrived_until_mm: u16,
     /// A SIP older than this is stale: fault and stop.
     pub sip_max_age: Duration,
     /// A sonar reading older than this is ignored; no reading at all this long is a fault.
@@ -140,13 +144,14 @@ impl NodeConfig {
             key,
             epoch: 0,
             link: LinkConfig::default(),
-            rounds: DEFAULT_ROUNDS,
+            rounds: None,
             vel_max_mm_s: 400,
             rot_vel_max_mrad_s: 1000,
             k_v_milli: 500,
             k_w_milli: 1500,
             k_hand_milli: 150,
-            arrive_mm: (40, 90),
+            arrive_within_mm: 40,
+            arrived_until_mm: 90,
             sip_max_age: Duration::from_millis(350),
             sonar_max_age: Duration::from_millis(1000),
             sonar_hold: Duration::from_millis(3000),
@@ -317,7 +322,6 @@ impl<R: Real> Node<R> {
         let radio = Endpoint::new(cfg.key.clone(), cfg.id, cfg.epoch);
         let avoider = Self::avoider_for(&cfg, model, cfg.mission.as_ref());
         let nav = Self::nav_for(cfg.id, model, &avoider);
-        let (tin, tout) = cfg.arrive_mm;
         Node {
             link: Link::new(cfg.link),
             radio,
@@ -328,7 +332,10 @@ impl<R: Real> Node<R> {
             avoider,
             nav,
             limiter: RateLimiter::new(),
-            arrival: Arrival::new(mm_to_m(i32::from(tin)), mm_to_m(i32::from(tout))),
+            arrival: Arrival::new(
+                mm_to_m(i32::from(cfg.arrive_within_mm)),
+                mm_to_m(i32::from(cfg.arrived_until_mm)),
+            ),
             phase: Phase::Connecting,
             fault: None,
             stopped: false,
