@@ -1,5 +1,6 @@
 //! Put memory.x where the linker finds it and add the link scripts (cortex-m-rt's and
-//! defmt's) as bin arguments, so a RUSTFLAGS override cannot drop them (toolchain.md §4.4).
+//! defmt's) as bin arguments, so a RUSTFLAGS override cannot drop them (docs/boards.md,
+//! "Link scripts").
 use std::{env, fs, path::PathBuf};
 
 fn main() {
