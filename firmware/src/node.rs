@@ -65,7 +65,7 @@ pub struct WorldPose {
 }
 
 /// Everything a Node needs to know at boot. The mission can also arrive by radio.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct NodeConfig {
     /// This robot's id (1..=255), its sender id on the radio.
     pub id: u8,

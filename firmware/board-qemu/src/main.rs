@@ -11,6 +11,7 @@
 #![no_std]
 #![no_main]
 
+mod config;
 mod logger;
 
 use core::sync::atomic::{AtomicU32, Ordering};
@@ -19,9 +20,9 @@ use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{entry, exception};
 use cortex_m_semihosting::debug;
 use firmware::link::Event;
-use firmware::{Instant, Node, NodeConfig, WorldPose};
+use firmware::{Instant, Node};
+use protocol::Phase;
 use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
-use protocol::{Gains, MAX_ROBOTS, Mission, Phase, PointMm, TEST_KEY};
 
 /// Milliseconds since boot, counted by SysTick.
 static MILLIS: AtomicU32 = AtomicU32::new(0);
@@ -33,9 +34,9 @@ fn SysTick() {
 
 defmt::timestamp!("{=u32:ms}", MILLIS.load(Ordering::Relaxed));
 
-/// A CMSDK APB UART of the MPS2 boards (toolchain.md §5.1), polled. QEMU gives it a
-/// one-byte receive buffer and holds further bytes back until it is read, so a byte is
-/// never lost while the main loop keeps reading.
+/// A CMSDK APB UART of the MPS2 boards (docs/boards.md, "The MPS2 UART"), polled. QEMU
+/// gives it a one-byte receive buffer and holds further bytes back until it is read, so a
+/// byte is never lost while the main loop keeps reading.
 struct Uart {
     base: usize,
 }
@@ -101,32 +102,6 @@ impl Uart {
     }
 }
 
-/// The mission of `host-sim/scenarios/case1-consensus.toml`, as host-sim's operator
-/// builds it: robots 1 and 2 on the complete graph, offsets (5, 0) and (0, 0) m.
-fn mission() -> Mission {
-    let mut m = Mission {
-        revision: 1,
-        robot_count: 2,
-        robot_ids: [0; MAX_ROBOTS],
-        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
-        offsets_mm: [PointMm::default(); MAX_ROBOTS],
-        hand_distance_mm: 0,
-        gains: [Gains::default(); MAX_ROBOTS],
-        max_vel_mm_s: 400,
-        max_rot_vel_mrad_s: 1000,
-        epsilon_micro: 0,
-    };
-    m.robot_ids[0] = 1;
-    m.robot_ids[1] = 2;
-    m.adjacency_milli[0][1] = 1000;
-    m.adjacency_milli[1][0] = 1000;
-    m.offsets_mm[0] = PointMm {
-        x_mm: 5000,
-        y_mm: 0,
-    };
-    m
-}
-
 #[entry]
 fn main() -> ! {
     let Some(mut cp) = cortex_m::Peripherals::take() else {
@@ -141,9 +116,7 @@ fn main() -> ! {
     let mut pioneer = Uart::init(Uart::UART0);
     let mut radio = Uart::init(Uart::UART1);
 
-    let mut cfg = NodeConfig::new(1, WorldPose::default(), TEST_KEY);
-    cfg.mission = Some(mission());
-    let mut node: Node<f32> = Node::new(cfg);
+    let mut node: Node<f32> = Node::new(config::node_config());
     defmt::info!("board-qemu: robot 1 of case1-consensus, start (0, 0), goal by consensus");
     defmt::warn!("radio: the public test key (simulation only: it authenticates nothing)");
 
