@@ -6,9 +6,10 @@
 //! consensus on goals runs, over the radio) → **driving** / **avoiding** (P control plus
 //! fuzzy avoidance, once per SIP) → **arrived** (holding, with hysteresis) — or
 //! **stopped** (a fleet-wide stop) and **fault**: no SIP for [`NodeConfig::sip_max_age`],
-//! no sonar reading for [`NodeConfig::sonar_max_age`], a stall, or an implausible jump in
-//! the pose; the Node commands a stop at once (the same call that notices it) and
-//! resumes when the inputs are sane again.
+//! no sonar reading for [`NodeConfig::sonar_max_age`], a stall, or a mission whose graph
+//! cannot agree; the Node commands a stop at once (the same call that notices it) and
+//! resumes when the inputs are sane again. (A SIP whose pose jumps farther than the robot
+//! can move never reaches the Node: the link, which owns the odometry, drops it.)
 //!
 //! In hand mode ([`Mode::Hand`]) the robots run the paper's online hand-position
 //! consensus (eq. 1 on hand points, eq. 5 to wheel commands) from neighbour-state
@@ -174,8 +175,6 @@ pub enum Fault {
     StaleSonar,
     /// The controller reports a wheel stall (blocked by something).
     Stall,
-    /// The pose jumped further than the robot can move between two SIPs.
-    PoseJump,
     /// Hand mode without a fresh state from every in-neighbour.
     StaleNeighbour,
     /// The mission's graph cannot reach consensus.
@@ -184,14 +183,13 @@ pub enum Fault {
 
 impl Fault {
     /// How many kinds of fault there are (see [`Self::kind`]).
-    pub const KINDS: usize = 6;
+    pub const KINDS: usize = 5;
 
     /// A short name of each kind, by [`Self::kind`] (`stale_sip`, ...).
     pub const KIND_NAMES: [&'static str; Self::KINDS] = [
         "stale_sip",
         "stale_sonar",
         "stall",
-        "pose_jump",
         "stale_neighbour",
         "bad_mission",
     ];
@@ -202,9 +200,8 @@ impl Fault {
             Fault::StaleSip => 0,
             Fault::StaleSonar => 1,
             Fault::Stall => 2,
-            Fault::PoseJump => 3,
-            Fault::StaleNeighbour => 4,
-            Fault::BadMission(_) => 5,
+            Fault::StaleNeighbour => 3,
+            Fault::BadMission(_) => 4,
         }
     }
 }
@@ -215,7 +212,6 @@ impl core::fmt::Display for Fault {
             Fault::StaleSip => f.write_str("no SIP within the SIP age limit"),
             Fault::StaleSonar => f.write_str("no sonar reading within the sonar age limit"),
             Fault::Stall => f.write_str("the wheels stalled"),
-            Fault::PoseJump => f.write_str("the pose jumped farther than the robot can move"),
             Fault::StaleNeighbour => f.write_str("hand mode without a fresh neighbour state"),
             Fault::BadMission(e) => write!(f, "bad mission: {e}"),
         }
@@ -865,8 +861,8 @@ impl<R: Real> Node<R> {
     }
 
     /// Take the model the link learned from SYNC2 (the fallback is only for before it):
-    /// the avoider's and navigator's geometry, the speed limits and the plausibility
-    /// check all come from the robot actually connected.
+    /// the avoider's and navigator's geometry and the speed limits come from the robot
+    /// actually connected (as the link's plausibility check does).
     fn adopt_model(&mut self) {
         let model = self.link.robot().model;
         if model.subtype != self.model.subtype {
@@ -912,15 +908,9 @@ impl<R: Real> Node<R> {
         };
         let vel: R = R::from_milli(i32::from(r.vel_mm_s));
         let stalled = r.stall_bumpers.stalled();
-        // Plausibility: no faster than twice the top speed between SIPs.
+        // (The pose is plausible: the link believes no move beyond the robot's limits.)
         if let Some(prev) = self.pose {
-            let step = (pose.x_m - prev.x_m).hypot(pose.y_m - prev.y_m);
-            let top = R::from_milli(i32::from(self.model.limits.trans_vel_top_mm_s));
-            if step > (top + top) * dt + R::from_milli(50) {
-                self.pose = Some(pose);
-                return self.enter_fault(now, Fault::PoseJump);
-            }
-            self.driven_m = self.driven_m + step;
+            self.driven_m = self.driven_m + (pose.x_m - prev.x_m).hypot(pose.y_m - prev.y_m);
         }
         self.pose = Some(pose);
         // Sonar: fresh readings as they are. A reading that has gone stale (a lost SIP)
@@ -1158,7 +1148,6 @@ mod test {
             Fault::StaleSip,
             Fault::StaleSonar,
             Fault::Stall,
-            Fault::PoseJump,
             Fault::StaleNeighbour,
             Fault::BadMission(ConsensusError::NoSpanningTree),
             Fault::BadMission(ConsensusError::StepTooLarge),
@@ -1170,7 +1159,7 @@ mod test {
             assert!(!t.is_empty() && !texts[..i].contains(t), "{t:?}");
         }
         assert_eq!(
-            texts[5],
+            texts[4],
             "bad mission: no robot reaches all the others in the graph"
         );
     }
