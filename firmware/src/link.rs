@@ -215,6 +215,19 @@ impl Motion {
         vel_mm_s: 0,
         rot_vel_deg_s: 0,
     };
+
+    /// From SI units in thousandths (mm/s and mrad/s): ARIA's VEL in whole mm/s, RVEL in
+    /// whole °/s (mrad × 57.296, rounded half away from zero). VEL is held within
+    /// ±32 000 mm/s and RVEL within ±2 120 °/s (37 rad/s, the most the product in 32
+    /// bits holds), both far beyond any Pioneer's top speed.
+    pub fn from_milli(vel_mm_s: i32, rot_vel_mrad_s: i32) -> Motion {
+        let w_mdeg = rot_vel_mrad_s.clamp(-37_000, 37_000) * 57_296 / 1000;
+        let rot = (w_mdeg + if w_mdeg >= 0 { 500 } else { -500 }) / 1000;
+        Motion {
+            vel_mm_s: vel_mm_s.clamp(-32_000, 32_000) as i16,
+            rot_vel_deg_s: rot as i16,
+        }
+    }
 }
 
 /// The latest reading of one sonar disc.
@@ -2058,6 +2071,23 @@ mod test {
             Some(&[Event::SetBaud(2), Event::SetBaud(0), Event::Connected][..]),
             "{events:?}"
         );
+    }
+
+    #[test]
+    fn motion_takes_si_thousandths_to_arias_units() {
+        let m = |v, w| {
+            let m = Motion::from_milli(v, w);
+            (m.vel_mm_s, m.rot_vel_deg_s)
+        };
+        // 1 rad/s is 57.296 °/s: 57; half a degree rounds away from zero.
+        assert_eq!(m(400, 1000), (400, 57));
+        assert_eq!(m(-400, -1000), (-400, -57));
+        assert_eq!(m(0, 9), (0, 1));
+        assert_eq!(m(0, -9), (0, -1));
+        assert_eq!(m(0, 8), (0, 0));
+        // Beyond reach: held at the bounds, never wrapped.
+        assert_eq!(m(i32::MAX, i32::MAX), (32_000, 2_120));
+        assert_eq!(m(i32::MIN, i32::MIN), (-32_000, -2_120));
     }
 
     #[test]

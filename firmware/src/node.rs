@@ -810,18 +810,9 @@ impl<R: Real> Node<R> {
 
     fn command(&mut self, now: Instant, t: Twist<R>) {
         self.last_cmd = t;
-        // m/s → mm/s; rad/s → °/s (× 57.2958), rounded to ARIA's 1 mm/s and 1 °/s.
-        let vel = t.vel_m_s.to_milli().clamp(-32_000, 32_000) as i16;
-        let w_mdeg = t.rot_vel_rad_s.to_milli().saturating_mul(57_296) / 1000;
-        let rot =
-            ((w_mdeg + if w_mdeg >= 0 { 500 } else { -500 }) / 1000).clamp(-32_000, 32_000) as i16;
-        self.link.set_motion(
-            now,
-            Motion {
-                vel_mm_s: vel,
-                rot_vel_deg_s: rot,
-            },
-        );
+        // (ARIA's units are the link's.)
+        let m = Motion::from_milli(t.vel_m_s.to_milli(), t.rot_vel_rad_s.to_milli());
+        self.link.set_motion(now, m);
     }
 
     /// Run whatever is due: the control tick on a new SIP, the staleness checks.
