@@ -287,9 +287,9 @@ impl Graph {
 }
 
 /// How many of its own past round values a robot keeps (and how far it may run ahead of
-/// the slowest robot it has heard of). 8 rather than 16 takes the agreement from 2.7 to
-/// 1.6 kB of RAM (8 peers × HISTORY values): a robot ahead waits for laggards sooner,
-/// and the loss, duplication and reordering tests give the same goals.
+/// the slowest robot it has heard of). The agreement holds 8 peers × HISTORY values, the
+/// largest part of its RAM: with fewer a robot ahead only waits for laggards sooner, and
+/// the loss, duplication and reordering tests give the same goals.
 pub const HISTORY: usize = 8;
 
 /// The most rounds the automatic choice picks.

@@ -233,8 +233,8 @@ fn sat(v: i64) -> Fx {
 /// [`sat`] as 32-bit words see it: a value whose high word is its low word's sign is in
 /// range (one compare, where a 32-bit core compares a 64-bit value with each bound in
 /// two); the rest, and `i32::MIN`, go to the nearer bound. On the M0 it makes the basic
-/// operations smaller (2.8 kB less flash) for 1.5 % more instructions per tick (the
-/// compiler then inlines fewer multiplies).
+/// operations smaller in flash for a few more instructions per tick (the compiler then
+/// inlines fewer multiplies).
 #[cfg(any(test, not(target_pointer_width = "64")))]
 #[inline]
 fn sat_words(v: i64) -> Fx {

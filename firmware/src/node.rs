@@ -729,8 +729,8 @@ impl<R: Real> Node<R> {
 
     /// The first call's work: connect, and start agreeing on goals. Out of line, so that
     /// the agreement's construction does not enlarge the frames of the calls that only
-    /// check `started` (inlined into them, it added 2.1 kB to the M0's stack in every
-    /// control tick).
+    /// check `started` (inlined into them, it would enlarge the M0's stack frame of every
+    /// control tick by kilobytes).
     #[cold]
     #[inline(never)]
     fn start(&mut self, now: Instant) {
