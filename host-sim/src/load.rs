@@ -19,7 +19,7 @@ use std::time::{Duration as WallDuration, Instant as WallInstant};
 use firmware::link::{Link, LinkConfig, Motion};
 use firmware::time::Instant;
 use firmware::wire::{Command, Receiver, ServerPacket};
-use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
+use protocol::stream::{MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
 use protocol::{Endpoint, Key, MAX_FRAME_LEN, Message, NeighbourState, Phase, PointMm};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -474,20 +474,15 @@ impl RadioSide {
             if n == 0 {
                 break;
             }
-            let mut rest = &buf[..n];
-            loop {
-                match self.decoder.feed(rest) {
-                    Feed::Consumed => break,
-                    Feed::Frame { frame, rest: r } => {
-                        if self.heard.len() >= 8 {
-                            self.heard.remove(0);
-                        }
-                        self.heard.push(frame.to_vec());
-                        rest = r;
+            let heard = &mut self.heard;
+            self.decoder.feed_each(&buf[..n], |f| {
+                if let Ok(frame) = f {
+                    if heard.len() >= 8 {
+                        heard.remove(0);
                     }
-                    Feed::Error { rest: r, .. } => rest = r,
+                    heard.push(frame.to_vec());
                 }
-            }
+            });
         }
     }
 

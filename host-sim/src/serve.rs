@@ -23,7 +23,7 @@ use std::time::{Duration as WallDuration, Instant as WallInstant};
 
 use firmware::time::Instant;
 use protocol::Phase;
-use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
+use protocol::stream::{MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
 
 use crate::mobilesim::Identity;
 use crate::sim::{Brain, Sim};
@@ -477,31 +477,18 @@ fn serve_radio(slot: &mut Slot, buf: &mut [u8], bad: &mut u64, refused: &mut u32
         return;
     };
     let (radio, decoder) = (&slot.radio, &mut slot.radio_decoder);
-    let gone = drain(c, buf, |mut input| {
+    let gone = drain(c, buf, |input| {
         let mut r = radio.borrow_mut();
-        loop {
-            match decoder.feed(input) {
-                Feed::Consumed => break,
-                // A frame longer than any the protocol seals is garbage, not for the air.
-                Feed::Frame { frame, rest } if frame.len() > protocol::MAX_FRAME_LEN => {
-                    *bad += 1;
-                    input = rest;
-                }
-                Feed::Frame { rest, .. } if r.to_air.len() >= MAX_QUEUED_FRAMES => {
-                    r.frames_dropped += 1;
-                    input = rest;
-                }
-                Feed::Frame { frame, rest } => {
-                    r.to_air.push_back(frame.to_vec());
-                    r.frames_in += 1;
-                    input = rest;
-                }
-                Feed::Error { rest, .. } => {
-                    *bad += 1;
-                    input = rest;
-                }
+        decoder.feed_each(input, |f| match f {
+            // A frame longer than any the protocol seals is garbage, not for the air.
+            Ok(frame) if frame.len() > protocol::MAX_FRAME_LEN => *bad += 1,
+            Ok(_) if r.to_air.len() >= MAX_QUEUED_FRAMES => r.frames_dropped += 1,
+            Ok(frame) => {
+                r.to_air.push_back(frame.to_vec());
+                r.frames_in += 1;
             }
-        }
+            Err(_) => *bad += 1,
+        });
     });
     if gone {
         slot.radio_client = None;

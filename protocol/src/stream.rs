@@ -101,6 +101,25 @@ impl StreamDecoder {
         }
     }
 
+    /// Feed all of `input`, handing `each` every frame that ends in it, in order: the
+    /// decoded frame, or why it was unusable. (The loop over [`Self::feed`] every reader
+    /// of a stream needs.)
+    pub fn feed_each(&mut self, mut input: &[u8], mut each: impl FnMut(Result<&[u8]>)) {
+        loop {
+            match self.feed(input) {
+                Feed::Consumed => return,
+                Feed::Frame { frame, rest } => {
+                    each(Ok(frame));
+                    input = rest;
+                }
+                Feed::Error { error, rest } => {
+                    each(Err(error));
+                    input = rest;
+                }
+            }
+        }
+    }
+
     fn push(&mut self, bytes: &[u8]) {
         if self.overflow {
             return;

@@ -127,21 +127,9 @@ fn stream_decode(stream: &[u8], chunks: &[usize]) -> Vec<Result<Vec<u8>>> {
     let mut sizes = chunks.iter().cycle();
     while !rest.is_empty() {
         let take = (*sizes.next().unwrap()).clamp(1, rest.len());
-        let mut chunk = &rest[..take];
+        let chunk = &rest[..take];
         rest = &rest[take..];
-        loop {
-            match dec.feed(chunk) {
-                Feed::Consumed => break,
-                Feed::Frame { frame, rest } => {
-                    out.push(Ok(frame.to_vec()));
-                    chunk = rest;
-                }
-                Feed::Error { error, rest } => {
-                    out.push(Err(error));
-                    chunk = rest;
-                }
-            }
-        }
+        dec.feed_each(chunk, |r| out.push(r.map(<[u8]>::to_vec)));
     }
     out
 }

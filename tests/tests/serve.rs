@@ -155,7 +155,7 @@ fn node_as_external_client_connects_drives_disconnects() {
 /// agree on them over the bridged radio, and robot 1 drives off.
 #[test]
 fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
-    use protocol::stream::{Feed, StreamDecoder, encode_stream};
+    use protocol::stream::{StreamDecoder, encode_stream};
     let (ports_tx, ports_rx) = mpsc::channel();
     let (goal_tx, goal_rx) = mpsc::channel();
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
@@ -205,17 +205,11 @@ fn radio_socket_carries_consensus_between_an_external_and_an_internal_robot() {
             if n == 0 {
                 break;
             }
-            let mut input = &buf[..n];
-            loop {
-                match decoder.feed(input) {
-                    Feed::Consumed => break,
-                    Feed::Frame { frame, rest } => {
-                        node.handle_radio(now, frame);
-                        input = rest;
-                    }
-                    Feed::Error { rest, .. } => input = rest,
+            decoder.feed_each(&buf[..n], |f| {
+                if let Ok(frame) = f {
+                    node.handle_radio(now, frame);
                 }
-            }
+            });
         }
         let n = node.poll_aria(now, &mut buf);
         aria.write_all(&buf[..n]).unwrap();

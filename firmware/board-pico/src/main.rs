@@ -21,7 +21,7 @@ use embedded_hal::digital::OutputPin;
 use firmware::{Fx, Instant, Node, NodeConfig, WorldPose};
 use fugit::RateExtU32;
 use protocol::{
-    Feed, Key, MAX_FRAME_LEN, MAX_STREAM_FRAME_LEN, Phase, PointMm, StreamDecoder, encode_stream,
+    Key, MAX_FRAME_LEN, MAX_STREAM_FRAME_LEN, Phase, PointMm, StreamDecoder, encode_stream,
 };
 use rp_pico::entry;
 use rp_pico::hal::{
@@ -119,17 +119,12 @@ fn main() -> ! {
         }
         // Radio → firmware: COBS frames, any chunking.
         if let Ok(n) = radio.read_raw(&mut buf) {
-            let mut rest = &buf[..n];
-            loop {
-                match decoder.feed(rest) {
-                    Feed::Consumed => break,
-                    Feed::Frame { frame, rest: r } => {
-                        node.handle_radio(now, frame);
-                        rest = r;
-                    }
-                    Feed::Error { rest: r, .. } => rest = r,
+            // (A bad frame costs only itself; the Node counts what it refuses.)
+            decoder.feed_each(&buf[..n], |f| {
+                if let Ok(frame) = f {
+                    node.handle_radio(now, frame);
                 }
-            }
+            });
         }
         // Firmware → Pioneer, firmware → radio.
         let n = node.poll_aria(now, &mut buf);

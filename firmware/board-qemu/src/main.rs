@@ -22,7 +22,7 @@ use cortex_m_semihosting::debug;
 use firmware::link::Event;
 use firmware::{Instant, Node};
 use protocol::Phase;
-use protocol::stream::{Feed, MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
+use protocol::stream::{MAX_STREAM_FRAME_LEN, StreamDecoder, encode_stream};
 
 /// Milliseconds since boot, counted by SysTick.
 static MILLIS: AtomicU32 = AtomicU32::new(0);
@@ -138,20 +138,10 @@ fn main() -> ! {
         }
         // Radio bytes in: decode frames; garbage costs only the frame it lands in.
         let n = radio.read_into(&mut buf);
-        let mut input = buf.get(..n).unwrap_or_default();
-        while !input.is_empty() {
-            match decoder.feed(input) {
-                Feed::Consumed => break,
-                Feed::Frame { frame, rest } => {
-                    node.handle_radio(now, frame);
-                    input = rest;
-                }
-                Feed::Error { error, rest } => {
-                    defmt::warn!("radio: bad frame ({})", error);
-                    input = rest;
-                }
-            }
-        }
+        decoder.feed_each(buf.get(..n).unwrap_or_default(), |f| match f {
+            Ok(frame) => node.handle_radio(now, frame),
+            Err(error) => defmt::warn!("radio: bad frame ({})", error),
+        });
         // Out: ARIA commands, then radio frames (one per call).
         let m = node.poll_aria(now, &mut buf);
         pioneer.write_all(buf.get(..m).unwrap_or_default());
