@@ -125,6 +125,28 @@ pub struct Mission {
 }
 
 impl Mission {
+    /// A mission of these robots, in slot order (the first [`MAX_ROBOTS`]), with nothing
+    /// else chosen yet: no edges, zero offsets, the paper's hand distance (100 mm),
+    /// default gains, the robots' own speed limits, and ε left to each robot. Fill in
+    /// what differs.
+    pub fn of_robots(revision: u32, ids: &[u8]) -> Mission {
+        let mut robot_ids = [0; MAX_ROBOTS];
+        let n = ids.len().min(MAX_ROBOTS);
+        robot_ids[..n].copy_from_slice(&ids[..n]);
+        Mission {
+            revision,
+            robot_count: n as u8,
+            robot_ids,
+            adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
+            offsets_mm: [PointMm::default(); MAX_ROBOTS],
+            hand_distance_mm: 100,
+            gains: [Gains::default(); MAX_ROBOTS],
+            max_vel_mm_s: 0,
+            max_rot_vel_mrad_s: 0,
+            epsilon_micro: 0,
+        }
+    }
+
     /// Check the invariants a decoder cannot: slot count, distinct non-zero ids, zero
     /// diagonal, no edges to unused slots.
     pub fn validate(&self) -> bool {
@@ -231,4 +253,23 @@ pub const MAX_PAYLOAD: usize = max(
 
 const fn max(a: usize, b: usize) -> usize {
     if a > b { a } else { b }
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn a_mission_of_robots_is_valid_and_takes_at_most_the_slots_there_are() {
+        let m = Mission::of_robots(2, &[4, 7, 9]);
+        assert_eq!((m.revision, m.robot_count), (2, 3));
+        assert_eq!(&m.robot_ids[..4], &[4, 7, 9, 0]);
+        assert_eq!(m.slot_of(9), Some(2));
+        assert!(m.validate());
+        let ids: [u8; 10] = core::array::from_fn(|i| i as u8 + 1);
+        let m = Mission::of_robots(1, &ids);
+        assert_eq!(usize::from(m.robot_count), MAX_ROBOTS);
+        assert_eq!(m.slot_of(9), None);
+        assert!(m.validate());
+    }
 }

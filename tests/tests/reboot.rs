@@ -8,23 +8,11 @@ use firmware::math::Fx;
 use firmware::node::{Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
 use host_sim::sim::SIM_KEY;
-use protocol::{Error, Gains, MAX_FRAME_LEN, MAX_ROBOTS, Mission, PointMm};
+use protocol::{Error, MAX_FRAME_LEN, Mission, PointMm};
 
 /// Two robots that hear each other, a formation 1 m apart.
 fn mission() -> Mission {
-    let mut m = Mission {
-        revision: 1,
-        robot_count: 2,
-        robot_ids: [0; MAX_ROBOTS],
-        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
-        offsets_mm: [PointMm::default(); MAX_ROBOTS],
-        hand_distance_mm: 100,
-        gains: [Gains::default(); MAX_ROBOTS],
-        max_vel_mm_s: 0,
-        max_rot_vel_mrad_s: 0,
-        epsilon_micro: 0,
-    };
-    m.robot_ids[..2].copy_from_slice(&[1, 2]);
+    let mut m = Mission::of_robots(1, &[1, 2]);
     m.adjacency_milli[0][1] = 1000;
     m.adjacency_milli[1][0] = 1000;
     m.offsets_mm[1] = PointMm {

@@ -6,7 +6,7 @@
 //! cannot drift apart.
 
 use firmware::{NodeConfig, WorldPose};
-use protocol::{Gains, MAX_ROBOTS, Mission, PointMm, TEST_KEY};
+use protocol::{Mission, PointMm, TEST_KEY};
 
 /// Robot 1 of `case1-consensus`, as host-sim would configure it.
 pub fn node_config() -> NodeConfig {
@@ -17,20 +17,9 @@ pub fn node_config() -> NodeConfig {
 
 /// The mission of `case1-consensus`, as host-sim's operator sends it.
 fn mission() -> Mission {
-    let mut m = Mission {
-        revision: 1,
-        robot_count: 2,
-        robot_ids: [0; MAX_ROBOTS],
-        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
-        offsets_mm: [PointMm::default(); MAX_ROBOTS],
-        hand_distance_mm: 100,
-        gains: [Gains::default(); MAX_ROBOTS],
-        max_vel_mm_s: 400,
-        max_rot_vel_mrad_s: 1000,
-        epsilon_micro: 0,
-    };
-    m.robot_ids[0] = 1;
-    m.robot_ids[1] = 2;
+    let mut m = Mission::of_robots(1, &[1, 2]);
+    m.max_vel_mm_s = 400;
+    m.max_rot_vel_mrad_s = 1000;
     m.adjacency_milli[0][1] = 1000;
     m.adjacency_milli[1][0] = 1000;
     m.offsets_mm[0] = PointMm {

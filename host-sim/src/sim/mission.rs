@@ -46,21 +46,13 @@ pub fn central_goals(s: &Scenario) -> Result<Vec<[f64; 2]>, String> {
 /// The mission message a scenario's formation describes.
 pub fn mission(s: &Scenario) -> Option<Mission> {
     let f = s.formation.as_ref()?;
-    let n = s.robots.len().min(MAX_ROBOTS);
-    let mut m = Mission {
-        revision: 1,
-        robot_count: n as u8,
-        robot_ids: [0; MAX_ROBOTS],
-        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
-        offsets_mm: [PointMm::default(); MAX_ROBOTS],
-        hand_distance_mm: (f.hand_distance_m * 1000.0).round() as u16,
-        gains: [PGains::default(); MAX_ROBOTS],
-        max_vel_mm_s: (s.controller.vel_max_m_s * 1000.0) as u16,
-        max_rot_vel_mrad_s: (s.controller.rot_vel_max_rad_s * 1000.0) as u16,
-        epsilon_micro: 0,
-    };
-    for (i, r) in s.robots.iter().take(n).enumerate() {
-        m.robot_ids[i] = r.id;
+    let ids: Vec<u8> = s.robots.iter().map(|r| r.id).collect();
+    let mut m = Mission::of_robots(1, &ids);
+    let n = usize::from(m.robot_count);
+    m.hand_distance_mm = (f.hand_distance_m * 1000.0).round() as u16;
+    m.max_vel_mm_s = (s.controller.vel_max_m_s * 1000.0) as u16;
+    m.max_rot_vel_mrad_s = (s.controller.rot_vel_max_rad_s * 1000.0) as u16;
+    for i in 0..n {
         m.offsets_mm[i] = PointMm {
             x_mm: (f.offsets[i][0] * 1000.0).round() as i32,
             y_mm: (f.offsets[i][1] * 1000.0).round() as i32,

@@ -30,7 +30,7 @@ use firmware::math::{Fx, Real};
 use firmware::model::RobotModel;
 use firmware::node::{Controller, Fault, Mode, Node, NodeConfig, WorldPose};
 use firmware::time::Instant;
-use protocol::{Gains as PGains, Key, MAX_ROBOTS, Mission, Phase, PointMm};
+use protocol::{Key, Mission, Phase, PointMm};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 

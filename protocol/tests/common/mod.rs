@@ -43,18 +43,9 @@ pub fn consensus_goal() -> ConsensusGoal {
 
 /// The paper's case 2: three robots, complete graph, offsets of a 1.5 m triangle.
 pub fn mission() -> Mission {
-    let mut m = Mission {
-        revision: 3,
-        robot_count: 3,
-        robot_ids: [1, 2, 3, 0, 0, 0, 0, 0],
-        adjacency_milli: [[0; MAX_ROBOTS]; MAX_ROBOTS],
-        offsets_mm: [PointMm::default(); MAX_ROBOTS],
-        hand_distance_mm: 100,
-        gains: [Gains::default(); MAX_ROBOTS],
-        max_vel_mm_s: 400,
-        max_rot_vel_mrad_s: 1000,
-        epsilon_micro: 0,
-    };
+    let mut m = Mission::of_robots(3, &[1, 2, 3]);
+    m.max_vel_mm_s = 400;
+    m.max_rot_vel_mrad_s = 1000;
     for i in 0..3 {
         for j in 0..3 {
             if i != j {
