@@ -72,15 +72,21 @@ fn cited_doc(line: &str, at: usize) -> Option<String> {
     Some(format!("{name}.md"))
 }
 
-#[test]
-fn every_section_citation_resolves_to_a_heading_in_docs() {
-    let root = root();
+/// The source files of the code's folders.
+fn repo_sources(root: &Path) -> Vec<PathBuf> {
     let mut files = Vec::new();
     for d in [
         "firmware", "host-sim", "protocol", "tests", "scripts", "fuzz",
     ] {
         sources(&root.join(d), &mut files);
     }
+    files
+}
+
+#[test]
+fn every_section_citation_resolves_to_a_heading_in_docs() {
+    let root = root();
+    let files = repo_sources(&root);
     assert!(files.len() > 50, "found only {} source files", files.len());
     let mut cited = 0;
     let mut bad = Vec::new();
@@ -123,12 +129,7 @@ const WRITTEN: [&str; 2] = ["bench.md", "load.md"];
 #[test]
 fn every_document_the_code_names_is_in_the_repository() {
     let root = root();
-    let mut files = Vec::new();
-    for d in [
-        "firmware", "host-sim", "protocol", "tests", "scripts", "fuzz",
-    ] {
-        sources(&root.join(d), &mut files);
-    }
+    let files = repo_sources(&root);
     let mut bad = Vec::new();
     for f in &files {
         let text = fs::read_to_string(f).unwrap_or_default();
