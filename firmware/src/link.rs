@@ -1703,6 +1703,33 @@ mod test {
     }
 
     #[test]
+    fn a_pose_that_jumps_for_good_is_never_taken_and_the_session_is_given_up() {
+        let (mut link, mut srv, before) = connected(3000);
+        // The controller's counters jump 8 m and stay there: every SIP from now on agrees
+        // with the jump, none with the pose believed, and 8 m is beyond what the robot
+        // can drive in the SIP timeout (2 s at its top speed; a smaller jump becomes
+        // plausible over the gap, and is then taken once two SIPs agree on it).
+        srv.x = srv.x.wrapping_add(8000);
+        let t = run_while(&mut link, &mut srv, 3000, 20_000, |l, _| {
+            l.stats().losses == 0
+        });
+        // No SIP was taken for the SIP timeout: the session is lost (the Node, with no
+        // SIP for its much shorter age limit, has stopped the robot long before).
+        assert_eq!(link.stats().losses, 1);
+        assert!(link.stats().implausible_sips >= 15, "{:?}", link.stats());
+        assert!(t >= 3000 + 2000, "lost at {t} ms");
+        run_while(&mut link, &mut srv, t, 40_000, |l, _| !l.is_ready());
+        assert!(link.is_ready(), "{}", link.state());
+        // The new session (OPEN zeroes the counters) carries on from the pose believed
+        // before the jump, not 8 m off.
+        let after = link.robot().pose.x_mm;
+        assert!(
+            after >= before && after < before + 200,
+            "{before} -> {after}"
+        );
+    }
+
+    #[test]
     fn a_damaged_first_sip_of_a_session_does_not_offset_the_pose() {
         let (_, _, clean_x) = connected(3000);
         let mut link = Link::new(LinkConfig::default());
