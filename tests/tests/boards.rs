@@ -1,6 +1,7 @@
-//! The board packages boot from configurations written out in their sources (a board
-//! cannot read a scenario file); these tests hold each against host-sim's one conversion
-//! of the scenario it stands for, so a change to either side shows up here.
+//! A board that stands for a scenario's robot boots from a configuration written out in
+//! its source (it cannot read a scenario file); this holds it against host-sim's one
+//! conversion of that scenario, so a change to either side shows up here. (The Pico
+//! stands for no scenario: it gets its mission over the radio.)
 #![allow(missing_docs)]
 
 use host_sim::scenario::Scenario;
