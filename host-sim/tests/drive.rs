@@ -95,6 +95,27 @@ fn report(dir: &std::path::Path, id: u8) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
+/// A drive that runs but does not arrive in time is a failed run (exit 1), not bad
+/// input (exit 2).
+#[test]
+fn a_drive_that_does_not_arrive_exits_1() {
+    let dir = tmp("short");
+    let sc = dir.join("two.toml");
+    std::fs::write(&sc, TWO).unwrap();
+    let port = free_tcp_pair();
+    let _server = serve(&sc, port);
+    let out = Command::new(BIN)
+        .args(["drive", sc.to_str().unwrap(), "--id", "1", "--tcp"])
+        .arg(format!("127.0.0.1:{port}"))
+        .args(["--duration", "2", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the robot did not arrive"), "{err}");
+    assert_eq!(report(&dir, 1)["success"], false);
+}
+
 #[test]
 fn two_drive_processes_agree_over_udp_and_reach_their_goals_through_serve() {
     let dir = tmp("udp");

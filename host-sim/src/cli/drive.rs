@@ -103,9 +103,11 @@ pub fn main(a: Args) -> Result<Outcome, String> {
             format!(" (refused or dropped: {})", refused.join(", "))
         }
     );
-    if rep.success {
-        Ok(Outcome::Done)
+    // (Not arriving is a drive that ran and failed, exit 1, like a run that fails; bad
+    // input and I/O errors are exit 2.)
+    Ok(if rep.success {
+        Outcome::Done
     } else {
-        Err("the robot did not arrive".into())
-    }
+        Outcome::Failed("the robot did not arrive")
+    })
 }
