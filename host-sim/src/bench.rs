@@ -561,15 +561,7 @@ pub fn markdown(rows: &[FamilyRow]) -> String {
             r.path_ratio,
             r.stops,
             r.false_arrivals,
-            if r.faults.is_empty() {
-                "-".to_string()
-            } else {
-                r.faults
-                    .iter()
-                    .map(|(k, n)| format!("{k} {n}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            },
+            crate::report::counts_text(&r.faults, "-"),
             r.wall_us_per_robot_tick,
         );
     }

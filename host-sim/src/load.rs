@@ -252,11 +252,6 @@ pub fn run(opts: &LoadOptions) -> Result<LoadReport, String> {
 
 /// The report as a short table.
 pub fn markdown(r: &LoadReport) -> String {
-    let refused: Vec<String> = r
-        .refused_by_cause
-        .iter()
-        .map(|(c, n)| format!("{c} {n}"))
-        .collect();
     format!(
         "| figure | value |\n| --- | --- |\n\
          | clients, wall time | {} for {:.0} s |\n\
@@ -284,11 +279,7 @@ pub fn markdown(r: &LoadReport) -> String {
         r.forged_frames,
         r.replayed_frames,
         r.garbage_frames,
-        if refused.is_empty() {
-            "none".into()
-        } else {
-            refused.join(", ")
-        },
+        crate::report::counts_text(&r.refused_by_cause, "none"),
         r.server_bytes_dropped,
         r.server_frames_dropped,
         r.server_max_queued_bytes,

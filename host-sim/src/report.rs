@@ -66,6 +66,22 @@ pub fn named_counts<T: Copy + Default + PartialOrd>(
         .collect()
 }
 
+/// Counts by name as one line, `stall 3, stale_sip 1`, or `none` when there are none.
+pub fn counts_text<K: std::fmt::Display, N: std::fmt::Display>(
+    counts: impl IntoIterator<Item = (K, N)>,
+    none: &str,
+) -> String {
+    let parts: Vec<String> = counts
+        .into_iter()
+        .map(|(name, n)| format!("{name} {n}"))
+        .collect();
+    if parts.is_empty() {
+        none.into()
+    } else {
+        parts.join(", ")
+    }
+}
+
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -217,8 +233,7 @@ impl Report {
                     .map_or("not reached".into(), |t| format!("reached at {t:.1} s")),
             );
             if !r.faults.is_empty() {
-                let kinds: Vec<String> = r.faults.iter().map(|(k, n)| format!("{k} {n}")).collect();
-                let _ = writeln!(s, "    faults: {}", kinds.join(", "));
+                let _ = writeln!(s, "    faults: {}", counts_text(&r.faults, ""));
             }
         }
         s
@@ -482,4 +497,16 @@ pub fn speeds_svg(sim: &Sim) -> String {
     );
     s.push_str("</svg>\n");
     s
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn counts_read_as_one_line_in_name_order() {
+        let by = named_counts(&["stale_sip", "stale_sonar", "stall"], &[1u32, 0, 3]);
+        assert_eq!(counts_text(&by, "none"), "stale_sip 1, stall 3");
+        assert_eq!(counts_text(&named_counts(&["a"], &[0u32]), "none"), "none");
+    }
 }

@@ -30,15 +30,8 @@ use crate::sim::{Brain, Sim};
 
 /// Refusals by cause as text (`bad_tag 3, replayed 12`; `none`).
 pub fn refusals_text(by_cause: &[u64; protocol::Error::KINDS]) -> String {
-    let parts: Vec<String> = crate::report::named_counts(&protocol::Error::NAMES, by_cause)
-        .iter()
-        .map(|(name, n)| format!("{name} {n}"))
-        .collect();
-    if parts.is_empty() {
-        "none".into()
-    } else {
-        parts.join(", ")
-    }
+    let by_name = crate::report::named_counts(&protocol::Error::NAMES, by_cause);
+    crate::report::counts_text(by_name, "none")
 }
 
 /// Reads of one socket per simulation step.

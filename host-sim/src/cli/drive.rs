@@ -80,11 +80,6 @@ pub fn main(a: Args) -> Result<Outcome, String> {
     let Some(r) = rep.robots.first() else {
         return Err("the drive report holds no robot".into());
     };
-    let refused: Vec<String> = rep
-        .radio_refused
-        .iter()
-        .map(|(cause, n)| format!("{cause} {n}"))
-        .collect();
     println!(
         "robot {id}: {} in {:.1} s, goal {:?}, final {:?} (by odometry); {} bad packet(s) on the line; radio in/refused/out {:?}{}",
         if rep.success {
@@ -97,10 +92,13 @@ pub fn main(a: Args) -> Result<Outcome, String> {
         r.final_pos,
         rep.bad_packets,
         rep.radio_frames,
-        if refused.is_empty() {
+        if rep.radio_refused.is_empty() {
             String::new()
         } else {
-            format!(" (refused or dropped: {})", refused.join(", "))
+            format!(
+                " (refused or dropped: {})",
+                host_sim::report::counts_text(&rep.radio_refused, "")
+            )
         }
     );
     // (Not arriving is a drive that ran and failed, exit 1, like a run that fails; bad
