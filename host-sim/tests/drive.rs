@@ -95,15 +95,22 @@ fn report(dir: &std::path::Path, id: u8) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
+/// A scratch folder holding the two-robot scenario, and `serve` running it on a free
+/// port pair (stopped when the last value is dropped).
+fn serve_two(name: &str) -> (PathBuf, PathBuf, u16, Kill) {
+    let dir = tmp(name);
+    let sc = dir.join("two.toml");
+    std::fs::write(&sc, TWO).unwrap();
+    let port = free_tcp_pair();
+    let server = serve(&sc, port);
+    (dir, sc, port, server)
+}
+
 /// A drive that runs but does not arrive in time is a failed run (exit 1), not bad
 /// input (exit 2).
 #[test]
 fn a_drive_that_does_not_arrive_exits_1() {
-    let dir = tmp("short");
-    let sc = dir.join("two.toml");
-    std::fs::write(&sc, TWO).unwrap();
-    let port = free_tcp_pair();
-    let _server = serve(&sc, port);
+    let (dir, sc, port, _server) = serve_two("short");
     let out = Command::new(BIN)
         .args(["drive", sc.to_str().unwrap(), "--id", "1", "--tcp"])
         .arg(format!("127.0.0.1:{port}"))
@@ -118,11 +125,7 @@ fn a_drive_that_does_not_arrive_exits_1() {
 
 #[test]
 fn two_drive_processes_agree_over_udp_and_reach_their_goals_through_serve() {
-    let dir = tmp("udp");
-    let sc = dir.join("two.toml");
-    std::fs::write(&sc, TWO).unwrap();
-    let port = free_tcp_pair();
-    let _server = serve(&sc, port);
+    let (dir, sc, port, _server) = serve_two("udp");
     let (u1, u2) = (free_udp(), free_udp());
     // Both laptops hold the fleet's key file (not the public simulation key).
     let key = dir.join("fleet.key");
