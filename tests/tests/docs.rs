@@ -61,15 +61,13 @@ fn sections(doc: &str) -> Vec<String> {
 fn cited_doc(line: &str, at: usize) -> Option<String> {
     let before = line.get(..at)?.trim_end();
     let stem = before.strip_suffix(".md")?;
-    let name: String = stem
-        .chars()
+    // The name: the run of name characters the stem ends with.
+    let start = stem
+        .char_indices()
         .rev()
-        .take_while(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-        .collect();
-    Some(format!("{name}.md"))
+        .find(|&(_, c)| !(c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+        .map_or(0, |(i, c)| i + c.len_utf8());
+    Some(format!("{}.md", &stem[start..]))
 }
 
 /// The source files of the code's folders.
